@@ -1,0 +1,134 @@
+"""The planning frame (DESIGN §2): one source of truth for world ↔ planning transforms.
+
+Planning frame ("body frame" in the paper): origin at the robot's position at planning time,
+x along its current yaw heading, z up (gravity aligned, no roll or pitch). Pure numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def yaw_rotation(yaw: np.ndarray | float) -> np.ndarray:
+    """Rotation R (..., 3, 3) with columns the planning axes in world coordinates: p_world = R p_plan."""
+    yaw = np.asarray(yaw, dtype=np.float64)
+    c, s = np.cos(yaw), np.sin(yaw)
+    zero, one = np.zeros_like(yaw), np.ones_like(yaw)
+    return np.stack(
+        [np.stack([c, -s, zero], -1), np.stack([s, c, zero], -1), np.stack([zero, zero, one], -1)], -2
+    )
+
+
+def world_to_planning(p_world: np.ndarray, origin_world: np.ndarray, yaw: np.ndarray | float) -> np.ndarray:
+    """Points (..., P, 3) in the world → the planning frame at origin (..., 3) with heading yaw (...)."""
+    R = yaw_rotation(yaw)
+    d = np.asarray(p_world, dtype=np.float64) - np.asarray(origin_world, dtype=np.float64)[..., None, :]
+    return np.einsum("...ji,...pj->...pi", R, d)
+
+
+def planning_to_world(p_plan: np.ndarray, origin_world: np.ndarray, yaw: np.ndarray | float) -> np.ndarray:
+    """Inverse of :func:`world_to_planning`: points (..., P, 3) in the planning frame → world."""
+    R = yaw_rotation(yaw)
+    return np.einsum("...ij,...pj->...pi", R, np.asarray(p_plan, dtype=np.float64)) + np.asarray(origin_world)[..., None, :]
+
+
+def vectors_world_to_planning(v_world: np.ndarray, yaw: np.ndarray | float) -> np.ndarray:
+    """Free vectors (velocity, acceleration) (..., P, 3) in the world → planning frame (rotation only)."""
+    R = yaw_rotation(yaw)
+    return np.einsum("...ji,...pj->...pi", R, np.asarray(v_world, dtype=np.float64))
+
+
+def vectors_planning_to_world(v_plan: np.ndarray, yaw: np.ndarray | float) -> np.ndarray:
+    """Free vectors (..., P, 3) in the planning frame → world."""
+    R = yaw_rotation(yaw)
+    return np.einsum("...ij,...pj->...pi", R, np.asarray(v_plan, dtype=np.float64))
+
+
+def yaw_quaternion(yaw: np.ndarray | float) -> np.ndarray:
+    """Quaternion (..., 4) x, y, z, w of the pure yaw rotation (the planning frame in the world)."""
+    yaw = np.asarray(yaw, dtype=np.float64)
+    zero = np.zeros_like(yaw)
+    return np.stack([zero, zero, np.sin(yaw / 2), np.cos(yaw / 2)], -1)
+
+
+def heading_of(velocity_world: np.ndarray, fallback_direction: np.ndarray, min_speed: float = 0.3) -> float:
+    """Yaw of the horizontal velocity when faster than ``min_speed``, else of ``fallback_direction``."""
+    v = np.asarray(velocity_world, dtype=np.float64)
+    if np.hypot(v[0], v[1]) >= min_speed:
+        return float(np.arctan2(v[1], v[0]))
+    d = np.asarray(fallback_direction, dtype=np.float64)
+    return float(np.arctan2(d[1], d[0])) if np.hypot(d[0], d[1]) > 1e-9 else 0.0
+
+
+def normalise_end_distance(points_plan: np.ndarray, horizon: float, min_end_distance: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Scale each chain of points (..., P, 3) so that its last point lies at distance ``horizon``.
+
+    The direction of every point from the origin is kept (a uniform scaling about the planning
+    origin). Returns the scaled points and the scale (...,) = horizon / |p_last|; a chain whose
+    end is closer than ``min_end_distance`` is left unscaled (scale 1).
+    """
+    pts = np.asarray(points_plan, dtype=np.float64)
+    end = np.linalg.norm(pts[..., -1, :], axis=-1)
+    scale = np.where(end > min_end_distance, horizon / np.maximum(end, min_end_distance), 1.0)
+    return pts * scale[..., None, None], scale
+
+
+def cube_half_in_planning(box_half_world: np.ndarray, yaw: np.ndarray | float) -> np.ndarray:
+    """Largest planning-frame-aligned cube half side inside a world-axis box (DESIGN §6).
+
+    box_half_world (..., P, 3), yaw (...) → (..., P): min(hx/(|cos ψ|+|sin ψ|), hy/(|cos ψ|+|sin ψ|), hz).
+    """
+    h = np.asarray(box_half_world, dtype=np.float64)
+    yaw = np.asarray(yaw, dtype=np.float64)
+    k = (np.abs(np.cos(yaw)) + np.abs(np.sin(yaw)))[..., None]
+    return np.minimum(np.minimum(h[..., 0] / k, h[..., 1] / k), h[..., 2])
+
+
+def flatness_quaternion(acceleration_world: np.ndarray, yaw: np.ndarray | float, g: float = 9.81) -> np.ndarray:
+    """Body attitude (..., 4) x, y, z, w from differential flatness: thrust along body z.
+
+    z_b = (a + g e_z)/‖a + g e_z‖; x_b is the heading (cos ψ, sin ψ, 0) projected orthogonal to
+    z_b. Falls back to a pure yaw when the thrust vanishes (free fall).
+    """
+    a = np.asarray(acceleration_world, dtype=np.float64)
+    yaw = np.broadcast_to(np.asarray(yaw, dtype=np.float64), a.shape[:-1])
+    t = a + np.array([0.0, 0.0, g])
+    norm = np.linalg.norm(t, axis=-1, keepdims=True)
+    z_b = np.where(norm > 1e-6, t / np.maximum(norm, 1e-12), np.array([0.0, 0.0, 1.0]))
+    x_c = np.stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)], -1)
+    y_b = np.cross(z_b, x_c)
+    y_norm = np.linalg.norm(y_b, axis=-1, keepdims=True)
+    y_b = np.where(y_norm > 1e-9, y_b / np.maximum(y_norm, 1e-12), np.stack([-np.sin(yaw), np.cos(yaw), np.zeros_like(yaw)], -1))
+    x_b = np.cross(y_b, z_b)
+    R = np.stack([x_b, y_b, z_b], -1)  # columns: body axes in the world
+    return rotation_to_quaternion(R)
+
+
+def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) → unit quaternions (..., 4) x, y, z, w with w >= 0."""
+    R = np.asarray(R, dtype=np.float64)
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    qw = 0.5 * np.sqrt(np.maximum(0.0, 1.0 + m00 + m11 + m22))
+    qx = 0.5 * np.sqrt(np.maximum(0.0, 1.0 + m00 - m11 - m22))
+    qy = 0.5 * np.sqrt(np.maximum(0.0, 1.0 - m00 + m11 - m22))
+    qz = 0.5 * np.sqrt(np.maximum(0.0, 1.0 - m00 - m11 + m22))
+    qx = np.copysign(qx, R[..., 2, 1] - R[..., 1, 2])
+    qy = np.copysign(qy, R[..., 0, 2] - R[..., 2, 0])
+    qz = np.copysign(qz, R[..., 1, 0] - R[..., 0, 1])
+    q = np.stack([qx, qy, qz, qw], -1)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) x, y, z, w → rotation matrices (..., 3, 3)."""
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )

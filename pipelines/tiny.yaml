@@ -1,0 +1,8 @@
+# tiny: the whole pipeline in under a minute on 2 cores (used by the end-to-end test).
+gen_worlds:
+  count: 3
+  seed: 0
+  width: 30.0
+  length: 30.0
+  column_density: 0.03
+  ring_density: 0.006

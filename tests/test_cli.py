@@ -1,0 +1,87 @@
+"""The command line: success paths and a bad-input table (one line on stderr, exit != 0, no traceback)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import h5py
+import pytest
+
+CLI = [sys.executable, "-m", "e2eplan.cli"]
+
+
+def run(*args, cwd=None):
+    env = {**os.environ, "DVC_NO_ANALYTICS": "1"}
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, cwd=cwd, env=env, timeout=120)
+
+
+@pytest.fixture(scope="module")
+def worlds(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    out = d / "w.h5"
+    proc = run("gen-worlds", "--preset", "tiny", "--out", str(out), "-q", cwd=d)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def test_gen_worlds_then_inspect_json(worlds, tmp_path):
+    proc = run("inspect", str(worlds), "--json", "--png", str(tmp_path / "w.png"))
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads(proc.stdout)
+    assert info["schema"] == "e2eplan/worlds" and info["schema_version"] == 1
+    assert info["valid"] is True and info["problems"] == []
+    assert info["summary"]["worlds"] == 3
+    assert info["config"]["gen_worlds"]["count"] == 3
+    assert (tmp_path / "w.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_params_lists_documented_keys():
+    proc = run("params", "--preset", "tiny")
+    assert proc.returncode == 0, proc.stderr
+    assert "gen_worlds.count" in proc.stdout and "Number of worlds" in proc.stdout
+
+
+def _truncated(tmp_path, worlds):
+    p = tmp_path / "cut.h5"
+    p.write_bytes(worlds.read_bytes()[:2000])
+    return p
+
+
+def _wrong_schema(tmp_path, worlds):
+    p = tmp_path / "foreign.h5"
+    with h5py.File(p, "w") as f:
+        f.attrs["schema"] = "someone/else"
+        f.attrs["schema_version"] = 1
+    return p
+
+
+BAD = [
+    ("missing file", lambda t, w: ["inspect", str(t / "nope.h5")], 1, "no such file"),
+    ("truncated file", lambda t, w: ["inspect", str(_truncated(t, w))], 1, "truncated or corrupt"),
+    ("wrong schema", lambda t, w: ["inspect", str(_wrong_schema(t, w))], 1, "unknown schema someone/else"),
+    ("negative size", lambda t, w: ["gen-worlds", "--out", str(t / "x.h5"), "--set", "gen_worlds.width=-5"], 2, "gen_worlds.width"),
+    ("unknown --set key", lambda t, w: ["gen-worlds", "--out", str(t / "x.h5"), "--set", "gen_worlds.cuont=2"], 2, "gen_worlds.cuont"),
+    ("bad preset", lambda t, w: ["gen-worlds", "--out", str(t / "x.h5"), "--preset", "huge"], 2, "unknown preset 'huge'"),
+    ("unknown option", lambda t, w: ["gen-worlds", "--bogus"], 2, "--bogus"),
+    ("bad --set syntax", lambda t, w: ["gen-worlds", "--set", "count"], 2, "section.key=value"),
+    ("zero workers", lambda t, w: ["gen-worlds", "--workers", "0"], 2, "--workers"),
+    ("missing params file", lambda t, w: ["gen-worlds", "--params", str(t / "p.yaml")], 2, "no such params file"),
+]
+
+
+@pytest.mark.parametrize("name, args, code, needle", BAD, ids=[b[0] for b in BAD])
+def test_bad_input(name, args, code, needle, tmp_path, worlds):
+    proc = run(*args(tmp_path, worlds), cwd=tmp_path)
+    assert proc.returncode == code, (proc.returncode, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert needle in lines[0]
+    assert "Traceback" not in proc.stderr + proc.stdout
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_debug_shows_traceback(tmp_path):
+    proc = run("inspect", str(tmp_path / "nope.h5"), "--debug")
+    assert proc.returncode != 0
+    assert "Traceback" in proc.stderr
