@@ -84,6 +84,7 @@ def gen_worlds(
     params: ParamsOpt = None,
     set_: SetOpt = None,
     workers: WorkersOpt = 1,
+    scheduler: SchedulerOpt = None,
     png: Annotated[
         Optional[Path], typer.Option("--png", help="Also write a top-down PNG preview of the first world.")
     ] = None,
@@ -94,13 +95,97 @@ def gen_worlds(
     from e2eplan.world import stage
 
     p = _params(preset, params, set_)
-    path = stage.main(p, out, workers=workers, quiet=quiet)
+    path = stage.main(p, out, workers=workers, scheduler=scheduler, quiet=quiet)
     if png is not None:
         from e2eplan.world.io import read_worlds
         from e2eplan.world.plot import save_world_png
 
         rec = read_worlds(path)[0]
         save_world_png(rec.world, png, title=f"{rec.name} ({rec.split})")
+    _done(path)
+
+
+def _input(path: Path, what: str) -> Path:
+    """An input artifact path; refuse a missing one before any work starts."""
+    if not path.exists():
+        raise E2eplanError(f"{path}: no such file (the {what} input)")
+    return path
+
+
+WorldsOpt = Annotated[Path, typer.Option("--worlds", help="Worlds artifact from gen-worlds (schema e2eplan/worlds).")]
+ExpertsOpt = Annotated[Path, typer.Option("--experts", help="Experts artifact from record-experts (schema e2eplan/experts).")]
+PrimitivesOpt = Annotated[Path, typer.Option("--primitives", help="Primitive library from build-primitives (schema e2eplan/primitives).")]
+
+
+@app.command("record-experts")
+def record_experts(
+    worlds: WorldsOpt = Path("worlds.h5"),
+    out: Annotated[Path, typer.Option("--out", help="Output experts artifact (schema e2eplan/experts).")] = Path("experts.h5"),
+    preset: PresetOpt = None,
+    params: ParamsOpt = None,
+    set_: SetOpt = None,
+    workers: WorkersOpt = 1,
+    scheduler: SchedulerOpt = None,
+    debug: DebugOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Fly the classical corridor planner (grid search, boxes, MINCO) receding-horizon and record verified trajectories."""
+    from e2eplan.expert import stage
+
+    p = _params(preset, params, set_)
+    _done(stage.main(p, _input(worlds, "--worlds"), out, workers=workers, scheduler=scheduler, quiet=quiet))
+
+
+@app.command("build-primitives")
+def build_primitives(
+    experts: ExpertsOpt = Path("experts.h5"),
+    out: Annotated[Path, typer.Option("--out", help="Output primitive library (schema e2eplan/primitives).")] = Path("primitives.h5"),
+    preset: PresetOpt = None,
+    params: ParamsOpt = None,
+    set_: SetOpt = None,
+    png: Annotated[Optional[Path], typer.Option("--png", help="Also draw the library (top and side views, coloured by count).")] = None,
+    debug: DebugOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Cluster the train experts' constraint points (planning frame, end distance normalised) into K primitives."""
+    from e2eplan.primitives import stage
+
+    p = _params(preset, params, set_)
+    path = stage.main(p, _input(experts, "--experts"), out, quiet=quiet)
+    if png is not None:
+        from e2eplan.primitives.plot import save_library_png
+
+        save_library_png(path, png)
+    _done(path)
+
+
+@app.command("render-dataset")
+def render_dataset(
+    worlds: WorldsOpt = Path("worlds.h5"),
+    experts: ExpertsOpt = Path("experts.h5"),
+    primitives: PrimitivesOpt = Path("primitives.h5"),
+    out: Annotated[Path, typer.Option("--out", help="Output depth dataset (schema e2eplan/dataset).")] = Path("dataset.h5"),
+    preset: PresetOpt = None,
+    params: ParamsOpt = None,
+    set_: SetOpt = None,
+    workers: WorkersOpt = 1,
+    scheduler: SchedulerOpt = None,
+    png: Annotated[Optional[Path], typer.Option("--png", help="Also write a preview: depth images beside a top view with the camera's field of view.")] = None,
+    debug: DebugOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Render the depth image at the start of every expert trajectory, with the network's inputs and labels."""
+    from e2eplan.render import stage
+
+    p = _params(preset, params, set_)
+    path = stage.main(
+        p, _input(worlds, "--worlds"), _input(experts, "--experts"), _input(primitives, "--primitives"), out,
+        workers=workers, scheduler=scheduler, quiet=quiet,
+    )
+    if png is not None:
+        from e2eplan.render.preview import save_depth_preview
+
+        save_depth_preview(path, worlds, png)
     _done(path)
 
 
@@ -206,14 +291,37 @@ def _inspect_png(file: Path, info: dict, png: Path, world: str | None) -> None:
         save_world_png(rec.world, png, title=f"{rec.name} ({rec.split})")
         typer.echo(f"wrote {png}", err=True)
         return
-    plotter = _PNG_PLOTTERS.get(info["schema"])
+    plotter = _png_plotters().get(info["schema"])
     if plotter is None:
         raise E2eplanError(f"{file}: no picture for schema {info['schema']}")
     plotter(file, png)
     typer.echo(f"wrote {png}", err=True)
 
 
-_PNG_PLOTTERS: dict = {}
+def _png_plotters() -> dict:
+    """Schema → function(artifact path, png path) drawing it."""
+
+    def primitives(path: Path, out: Path) -> None:
+        from e2eplan.primitives.plot import save_library_png
+
+        save_library_png(path, out)
+
+    def dataset(path: Path, out: Path) -> None:
+        from e2eplan.render.preview import save_depth_preview
+
+        worlds = json.loads(_attr(path, "inputs")).get("worlds", {}).get("path")
+        if not worlds or not Path(worlds).exists():
+            raise E2eplanError(f"{path}: its worlds input {worlds!r} is not there; the preview needs it")
+        save_depth_preview(path, Path(worlds), out)
+
+    return {"e2eplan/primitives": primitives, "e2eplan/dataset": dataset}
+
+
+def _attr(path: Path, name: str) -> str:
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return str(f.attrs.get(name, "{}"))
 
 
 def _register_all_schemas() -> None:
@@ -227,7 +335,7 @@ def _register_all_schemas() -> None:
             pass
 
 
-_SCHEMA_MODULES = ("e2eplan.world.io",)
+_SCHEMA_MODULES = ("e2eplan.world.io", "e2eplan.expert.io", "e2eplan.primitives.io", "e2eplan.render.dataset_io")
 
 
 # ----------------------------------------------------------------------------- entry point

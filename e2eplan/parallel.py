@@ -91,7 +91,7 @@ def _run_dask(fn: Callable, shards: Iterable, address: str, done: Callable[[int,
     except ImportError:  # pragma: no cover - depends on the environment
         raise E2eplanError("--scheduler needs dask.distributed: pip install 'e2eplan[dask]'") from None
     try:
-        client = Client(address, timeout="10s")
+        client = Client(address, timeout="4s")
     except (OSError, TimeoutError) as exc:
         raise E2eplanError(f"cannot reach Dask scheduler {address}: {exc}") from None
     with client:

@@ -24,7 +24,7 @@ def _generate_shard(args: tuple[GenWorldsConfig, list[int]]) -> list[tuple[np.nd
     return out
 
 
-def main(params: Params, out: str | os.PathLike, *, workers: int = 1, quiet: bool = False) -> Path:
+def main(params: Params, out: str | os.PathLike, *, workers: int = 1, scheduler: str | None = None, quiet: bool = False) -> Path:
     """Generate ``params.gen_worlds.count`` worlds and write them to ``out``."""
     cfg = params.gen_worlds
     names = world_names(cfg.count)
@@ -32,7 +32,7 @@ def main(params: Params, out: str | os.PathLike, *, workers: int = 1, quiet: boo
     per_shard = max(1, cfg.count // (4 * workers))
     shards = [(cfg, list(range(s, min(s + per_shard, cfg.count)))) for s in range(0, cfg.count, per_shard)]
     results = run_shards(
-        _generate_shard, shards, workers=workers, description="gen-worlds", unit="worlds", count=len, quiet=quiet
+        _generate_shard, shards, workers=workers, scheduler=scheduler, description="gen-worlds", unit="worlds", count=len, quiet=quiet
     )
     from e2eplan.geometry import World
 

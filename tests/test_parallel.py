@@ -1,0 +1,37 @@
+"""Shards give the same results in order on one process, a spawn pool and a Dask LocalCluster."""
+
+import hashlib
+
+import pytest
+
+from e2eplan.config import load_params
+from e2eplan.errors import E2eplanError
+from e2eplan.parallel import run_shards
+from e2eplan.world import stage
+
+
+def _square(x):
+    return x * x
+
+
+def test_order_is_kept_across_backends():
+    shards = list(range(7))
+    expected = [x * x for x in shards]
+    assert run_shards(_square, shards, workers=1, quiet=True) == expected
+    assert run_shards(_square, shards, workers=2, quiet=True) == expected
+
+
+def test_dask_local_cluster_gives_the_same_worlds(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    p = load_params(preset="tiny", overrides=["gen_worlds.count=4"], cwd=tmp_path)
+    local = stage.main(p, tmp_path / "local.h5", quiet=True)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        remote = stage.main(p, tmp_path / "dask.h5", scheduler=cluster.scheduler_address, quiet=True)
+    assert hashlib.sha256(local.read_bytes()).digest() == hashlib.sha256(remote.read_bytes()).digest()
+
+
+def test_bad_worker_count_and_unreachable_scheduler():
+    with pytest.raises(E2eplanError, match="--workers"):
+        run_shards(_square, [1], workers=0, quiet=True)
+    with pytest.raises(E2eplanError, match="cannot reach Dask scheduler"):
+        run_shards(_square, [1], scheduler="tcp://127.0.0.1:9", quiet=True)
