@@ -14,3 +14,58 @@ stages:
     plots:
       - worlds.png:
           cache: false
+  record_experts:
+    cmd: e2eplan record-experts --worlds worlds.h5 --out experts.h5 --workers 2
+    deps:
+      - worlds.h5
+      - e2eplan/expert
+      - e2eplan/opt
+      - e2eplan/traj
+      - e2eplan/geometry
+      - e2eplan/frames.py
+    params:
+      - common.pieces
+      - common.lam
+      - common.limits
+      - common.rho
+      - common.drone_radius
+      - common.horizon
+      - record_experts
+    outs:
+      - experts.h5
+  build_primitives:
+    cmd: e2eplan build-primitives --experts experts.h5 --out primitives.h5 --png primitives.png
+    deps:
+      - experts.h5
+      - e2eplan/primitives
+      - e2eplan/frames.py
+    params:
+      - common.pieces
+      - common.lam
+      - common.horizon
+      - build_primitives
+    outs:
+      - primitives.h5
+    plots:
+      - primitives.png:
+          cache: false
+  render_dataset:
+    cmd: e2eplan render-dataset --worlds worlds.h5 --experts experts.h5 --primitives primitives.h5 --out dataset.h5 --png dataset.png --workers 2
+    deps:
+      - worlds.h5
+      - experts.h5
+      - primitives.h5
+      - e2eplan/render
+      - e2eplan/frames.py
+      - e2eplan/geometry
+    params:
+      - common.camera
+      - common.pieces
+      - common.lam
+      - common.horizon
+      - render_dataset
+    outs:
+      - dataset.h5
+    plots:
+      - dataset.png:
+          cache: false

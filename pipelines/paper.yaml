@@ -2,3 +2,6 @@
 gen_worlds:
   count: 120
   seed: 0
+build_primitives:
+  k: 100
+  n_init: 10

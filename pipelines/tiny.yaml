@@ -6,3 +6,7 @@ gen_worlds:
   length: 30.0
   column_density: 0.03
   ring_density: 0.006
+build_primitives:
+  k: 8
+  n_init: 2
+  warn_per_primitive: 1
