@@ -52,6 +52,11 @@ class SolverOptions:
     weight_tie: float = 0.0
     """Weight of ‖q_i − c‖² tying each waypoint to the centre of its cube (the last of its
     piece); 0 disables. A small value regularises the Hessian for implicit differentiation."""
+    cube_margin: float = 0.0
+    """Margin, m, by which each cube is shrunk in the penalty (0: the paper's formulation,
+    constraint points inside the cubes). The trajectory between two constraint points may
+    bulge out of their cubes by a few cm; a margin of that size keeps dense samples inside
+    (the expert sets one; the dense check always uses the true cubes)."""
     smoothing_cube: float = 1.0e-2
     """Width μ of the smoothed L1 penalty of the cube violations, m."""
     smoothing_dyn: float = 1.0e-2
@@ -71,7 +76,7 @@ class SolverOptions:
     """L-BFGS memory (pairs kept)."""
     grad_tol: float = 1.0e-5
     """Converged when ‖∇J‖∞ ≤ grad_tol · max(1, |J|)."""
-    rel_cost_tol: float = 1.0e-7
+    rel_cost_tol: float = 1.0e-5
     """…or when J decreased by less than rel_cost_tol · max(1, |J|) over ``past`` iterations."""
     past: int = 3
     """Iterations spanned by the relative cost-decrease test."""

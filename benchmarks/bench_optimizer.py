@@ -1,0 +1,142 @@
+"""Benchmark of the corridor optimizer (numba L-BFGS path; optional torch Newton path).
+
+Prints: the median wall time of one full ``plan_in_cubes`` solve (N = 4, λ = 5) on one core,
+with iteration counts and the shares converged / feasible; the time of one objective +
+gradient evaluation inside the kernel; solves per second of ``plan_in_cubes_batch`` for
+batches of 1, 3, 64 and 256 (on one core and on all cores numba is allowed).
+
+    python benchmarks/bench_optimizer.py [--problems 200] [--torch]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numba
+import numpy as np
+
+from e2eplan.opt import SolverOptions, kernels, plan_in_cubes, plan_in_cubes_batch, planner
+from e2eplan.opt.config import Limits
+from e2eplan.traj import minco, poly
+
+
+def corridor(rng, n_pieces=4, lam=5):
+    """A known-feasible corridor around a slow reference trajectory (8 m horizon scale)."""
+    goal = np.array([rng.uniform(5.0, 9.0), rng.uniform(-3.0, 3.0), rng.uniform(-1.0, 1.0)])
+    head = np.zeros((3, 3))
+    head[1] = rng.normal(scale=0.7, size=3)
+    tail = np.zeros((3, 3))
+    tail[0] = goal
+    s = np.arange(1, n_pieces) / n_pieces
+    q = s[:, None] * goal + np.sin(np.pi * s)[:, None] * rng.normal(size=3) * [0.3, 1.0, 0.3]
+    T = np.full(n_pieces, np.linalg.norm(goal) / 1.5 / n_pieces)
+    pts = poly.sample_pieces(minco.coefficients(head, tail, q, T), T,
+                             poly.piece_fractions(lam)).reshape(-1, 3)
+    half = np.full(n_pieces * lam, 0.5)
+    centers = pts + rng.uniform(-0.2, 0.2, size=pts.shape)
+    centers[-1] = goal
+    return head, tail, centers, half
+
+
+def eval_time_us(head, tail, centers, half, options, reps=20000):
+    """Time of one objective + gradient evaluation inside compiled code (no dispatch)."""
+    from numba import njit
+
+    hb, tb, cb, hfb, lam = planner.prepare_batch(head[None], tail[None], centers[None],
+                                                 half[None], 4)
+    q0, T0 = planner.warm_start(hb, tb, cb, 4, options)
+    x = planner._pack_x(q0, T0, options)[0]
+    prm = planner.pack_params(Limits(), options, 10.0, lam)
+
+    @njit
+    def loop(n, x, h, t, c, hf, prm):
+        g = np.empty(x.shape[0])
+        ab = np.empty((24, 13))
+        cc = np.empty((24, 3))
+        gc = np.empty((24, 3))
+        s = 0.0
+        for _ in range(n):
+            f, e = kernels.cost_grad(x, 4, h, t, c, hf, prm, ab, cc, gc, np.empty(4),
+                                     np.empty(4), np.empty((3, 3)), np.empty((4, 3)),
+                                     np.empty(3), np.empty(3), g)
+            s += f
+        return s
+
+    loop(1, x, hb[0], tb[0], cb[0], hfb[0], prm)
+    t0 = time.perf_counter()
+    loop(reps, x, hb[0], tb[0], cb[0], hfb[0], prm)
+    return (time.perf_counter() - t0) / reps * 1e6
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--problems", type=int, default=200)
+    ap.add_argument("--torch", action="store_true", help="also time the torch Newton path")
+    args = ap.parse_args()
+    rng = np.random.default_rng(0)
+    probs = [corridor(rng) for _ in range(max(args.problems, 256))]
+    options = SolverOptions()
+    t0 = time.perf_counter()
+    plan_in_cubes(*probs[0])
+    plan_in_cubes_batch(*(np.stack(a) for a in zip(*probs[:2])))
+    print(f"first calls (numba compile or cache load): {time.perf_counter() - t0:.2f} s")
+
+    numba.set_num_threads(1)
+    times, its, conv, feas, costs = [], [], [], [], []
+    for p in probs[:args.problems]:
+        t0 = time.perf_counter()
+        r = plan_in_cubes(*p)
+        times.append(time.perf_counter() - t0)
+        its.append(r.iterations)
+        conv.append(r.converged)
+        feas.append(r.feasible)
+        costs.append(r.cost)
+    times = np.array(times) * 1e3
+    print(f"single solve, N=4, lam=5, one core, {args.problems} corridors:")
+    print(f"  time ms: median {np.median(times):.3f}  p10 {np.percentile(times, 10):.3f}  "
+          f"p90 {np.percentile(times, 90):.3f}")
+    print(f"  iterations: median {np.median(its):.0f}  p90 {np.percentile(its, 90):.0f}  "
+          f"max {np.max(its)}")
+    print(f"  converged {np.mean(conv):.3f}  feasible (dense check <= "
+          f"{options.feasibility_tol} ) {np.mean(feas):.3f}  median cost {np.median(costs):.2f}")
+    t_eval = eval_time_us(*probs[0], options)
+    print(f"  one objective+gradient evaluation: {t_eval:.2f} us "
+          f"(x ~{np.median(its):.0f} iterations x ~1.3 evaluations)")
+    r0 = plan_in_cubes(*probs[0], options=SolverOptions(max_iterations=0))
+    t0 = time.perf_counter()
+    for p in probs[:100]:
+        plan_in_cubes(*p, options=SolverOptions(max_iterations=0))
+    print(f"  Python wrapper + warm start + dense check (0 iterations): "
+          f"{(time.perf_counter() - t0) / 100 * 1e3:.3f} ms  (status {r0.status})")
+
+    n_cores = numba.config.NUMBA_NUM_THREADS
+    for threads in sorted({1, n_cores}):
+        numba.set_num_threads(threads)
+        for B in (1, 3, 64, 256):
+            batch = [np.stack(a) for a in zip(*probs[:B])]
+            reps = max(1, 256 // B)
+            t0 = time.perf_counter()
+            for _ in range(reps):
+                rb = plan_in_cubes_batch(*batch)
+            dt = (time.perf_counter() - t0) / reps
+            print(f"batch B={B:4d} threads={threads}: {B / dt:8.0f} solves/s  "
+                  f"iterations median {np.median(rb.iterations):.0f}  "
+                  f"converged {rb.converged.mean():.3f}  feasible {rb.feasible.mean():.3f}")
+
+    if args.torch:
+        import torch
+
+        for B in (3, 64):
+            batch = [np.stack(a) for a in zip(*probs[:B])]
+            t0 = time.perf_counter()
+            rb = plan_in_cubes_batch(*batch, backend="torch")
+            dt = time.perf_counter() - t0
+            dev = "cuda" if torch.cuda.is_available() else "cpu"
+            print(f"torch Newton B={B} on {dev}: {B / dt:.1f} solves/s, iterations median "
+                  f"{np.median(rb.iterations):.0f}, converged {rb.converged.mean():.3f}, "
+                  f"feasible {rb.feasible.mean():.3f}")
+
+
+if __name__ == "__main__":
+    main()
