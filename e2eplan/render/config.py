@@ -1,4 +1,4 @@
-"""Configuration of the render stage (placeholder fields; the stage's author extends it)."""
+"""Configuration of the render-dataset stage (the camera itself is ``common.camera``)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,28 @@ def _param(default, **checks):
 
 @dataclass
 class RenderDatasetConfig:
-    """Settings of this stage."""
+    """render-dataset: one depth image and the labels per expert trajectory (DESIGN §6)."""
 
+    renderer: str = _param("pybullet", choices=("pybullet", "open3d"))
+    """Depth renderer: 'pybullet' (TinyRenderer, the reference) or 'open3d' (ray casting, faster)."""
+    chunk_images: int = _param(128, ge=64, le=256)
+    """Images per HDF5 chunk of the depth dataset (fewer when the dataset is smaller)."""
+    gzip_level: int = _param(4, ge=0, le=9)
+    """gzip compression level of the depth images (0: stored uncompressed)."""
+    shuffle: bool = True
+    """Apply HDF5's byte-shuffle filter before gzip (smaller uint16 images, same content)."""
+    shard_images: int = _param(512, ge=1, le=1_000_000)
+    """Largest number of images one worker task renders (one world's rows are split beyond it)."""
+    block_images: int = _param(8192, ge=1, le=10_000_000)
+    """Images rendered before the parent writes them out (bounds the parent's memory: ~30 kB each)."""
+    depth_noise_std: float = _param(0.0, ge=0.0, le=10.0)
+    """Augmentation: std (m) of Gaussian depth noise at 1 m, growing with depth² (stereo-like); 0 = off."""
+    dropout: float = _param(0.0, ge=0.0, le=1.0)
+    """Augmentation: probability that a pixel is dropped (reported as no return = far); 0 = off."""
     seed: int = _param(0, ge=0)
-    """Seed of the stage's randomness."""
+    """Seed of the augmentation: sample s uses the seed sequence (seed, expert row of s)."""
+
+    @property
+    def augment(self) -> bool:
+        """Whether any augmentation is on."""
+        return self.depth_noise_std > 0.0 or self.dropout > 0.0

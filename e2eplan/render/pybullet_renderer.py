@@ -1,0 +1,163 @@
+"""PyBullet depth renderer: headless DIRECT client, TinyRenderer, no shadows, no segmentation.
+
+The scene is built once per world from collision-free visual shapes: columns and rings as
+triangle meshes (GEOM_MESH from :func:`e2eplan.render.meshes.cylinder_mesh` and
+:func:`~e2eplan.render.meshes.torus_mesh`, the same tessellation the Open3D renderer uses),
+ground and ceiling as two-triangle rectangles (GEOM_MESH). Columns are not GEOM_CYLINDER: measured,
+TinyRenderer draws that as a coarse polygon whose faces lie up to 5.6 % of the radius inside the
+true surface (3.4 cm at r = 0.6 m), against 0.5 % for the 32-gon mesh. Each renderer owns its own physics client, so several can live in one
+process.
+
+Measured facts of TinyRenderer (DESIGN §6), corrected here:
+
+- it samples pixel column u at (u − W/2)/fx and row v at (v + 1 − H/2)/fy, half a pixel off the
+  convention of DESIGN §2 in opposite directions on the two axes; the projection matrix is built
+  with the principal point shifted to (cx − ½, cy + ½) so that it samples the pixel centres;
+- it clears the depth buffer to 1 − 2⁻²⁴ (for a 0.1 m near plane; the value it reports for an
+  empty pixel is rounded through the projection and reads 1.0 for a 0.05 m near plane), and it
+  draws triangles beyond the far plane at 1.0: every buffer value ≥ 1 − 2⁻²⁴ is "no return".
+
+The depth buffer is linearised with the render near/far planes: z = f·n / (f − d·(f − n)).
+The render near plane is ``NEAR_FACTOR``·camera.near, so that a surface between it and the
+camera's near is reported as near instead of vanishing; the far plane is camera.far.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from e2eplan.geometry import World
+from e2eplan.render.base import check_pose
+from e2eplan.render.camera import Camera, optical_to_world
+from e2eplan.render.meshes import bound_planes, bounds_margin, cylinder_mesh, torus_mesh
+
+CLEAR_DEPTH = np.float32(1.0 - 2.0**-24)
+"""TinyRenderer's depth-buffer clear value: buffer values at or above it are no return."""
+NEAR_FACTOR = 0.5
+"""Render near plane as a fraction of the camera's near."""
+GL_FROM_OPTICAL = np.diag([1.0, -1.0, -1.0])
+"""OpenGL eye axes (x right, y up, z backwards) in optical coordinates (x right, y down, z forward)."""
+
+
+def projection_matrix(camera: Camera, near: float, far: float) -> np.ndarray:
+    """OpenGL projection (4, 4) for the camera, with TinyRenderer's half-pixel offsets corrected.
+
+    NDC x = 2·u_c/W − 1 and NDC y = 1 − 2·v_c/H for continuous pixel coordinates (u_c, v_c) of
+    the principal point (cx − ½, cy + ½) (see the module docstring).
+    """
+    W, H = camera.width, camera.height
+    cx, cy = camera.cx - 0.5, camera.cy + 0.5
+    n, f = float(near), float(far)
+    return np.array(
+        [
+            [2 * camera.fx / W, 0.0, 1.0 - 2 * cx / W, 0.0],
+            [0.0, 2 * camera.fy / H, 2 * cy / H - 1.0, 0.0],
+            [0.0, 0.0, -(f + n) / (f - n), -2 * f * n / (f - n)],
+            [0.0, 0.0, -1.0, 0.0],
+        ]
+    )
+
+
+def view_matrix(position_world: np.ndarray, quaternion_xyzw: np.ndarray) -> np.ndarray:
+    """OpenGL view matrix (4, 4): world → eye for the camera at the body pose."""
+    R_world_gl = optical_to_world(quaternion_xyzw) @ GL_FROM_OPTICAL
+    V = np.eye(4)
+    V[:3, :3] = R_world_gl.T
+    V[:3, 3] = -R_world_gl.T @ np.asarray(position_world, dtype=np.float64)
+    return V
+
+
+def linearise_depth(buffer: np.ndarray, near: float, far: float) -> np.ndarray:
+    """Depth buffer values (H, W) in [0, 1] → z-depth (H, W) float64 metres; no return → +inf."""
+    d = np.asarray(buffer, dtype=np.float64)
+    z = far * near / np.maximum(far - d * (far - near), 1e-12)
+    return np.where(np.asarray(buffer) >= CLEAR_DEPTH, np.inf, z)
+
+
+class PyBulletDepthRenderer:
+    """Depth images of one world from PyBullet's TinyRenderer (see the module docstring)."""
+
+    def __init__(self, world: World, camera: Camera) -> None:
+        import pybullet as p
+
+        self._p = p
+        self.world = world
+        self.camera = camera
+        self._near = NEAR_FACTOR * camera.near
+        self._far = camera.far
+        self._proj = tuple(projection_matrix(camera, self._near, self._far).T.reshape(-1))
+        self._cid = p.connect(p.DIRECT)
+        try:
+            self._build()
+        except BaseException:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------------ scene
+
+    def _body(self, visual: int, position=(0.0, 0.0, 0.0), orientation=(0.0, 0.0, 0.0, 1.0)) -> int:
+        p = self._p
+        return p.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=-1,
+            baseVisualShapeIndex=visual,
+            basePosition=list(position),
+            baseOrientation=list(orientation),
+            physicsClientId=self._cid,
+        )
+
+    def _build(self) -> None:
+        p, cid = self._p, self._cid
+        meshes = [cylinder_mesh(c) for c in self.world.columns] + [torus_mesh(r) for r in self.world.rings]
+        meshes += list(bound_planes(self.world, bounds_margin(self.world, self.camera.far)))
+        for mesh in meshes:
+            centre = mesh.vertices.mean(axis=0)
+            vs = p.createVisualShape(
+                p.GEOM_MESH,
+                vertices=(mesh.vertices - centre).tolist(),
+                indices=mesh.triangles.reshape(-1).astype(int).tolist(),
+                physicsClientId=cid,
+            )
+            self._body(vs, tuple(centre))
+
+    # ------------------------------------------------------------------ rendering
+
+    def depth_buffer(self, position_world: np.ndarray, quaternion_xyzw: np.ndarray) -> np.ndarray:
+        """TinyRenderer's raw depth buffer (H, W) float32 in [0, 1] for the pose."""
+        p = self._p
+        pos, q = check_pose(position_world, quaternion_xyzw)
+        view = tuple(view_matrix(pos, q).T.reshape(-1))
+        _, _, _, depth, _ = p.getCameraImage(
+            self.camera.width,
+            self.camera.height,
+            viewMatrix=view,
+            projectionMatrix=self._proj,
+            shadow=0,
+            renderer=p.ER_TINY_RENDERER,
+            flags=p.ER_NO_SEGMENTATION_MASK,
+            physicsClientId=self._cid,
+        )
+        return np.asarray(depth, dtype=np.float32).reshape(self.camera.height, self.camera.width)
+
+    def render(self, position_world: np.ndarray, quaternion_xyzw: np.ndarray) -> np.ndarray:
+        """Depth (H, W) float32 metres in [near, far]; no return → far."""
+        z = linearise_depth(self.depth_buffer(position_world, quaternion_xyzw), self._near, self._far)
+        return self.camera.sanitize_depth(z)
+
+    def close(self) -> None:
+        """Disconnect the physics client (idempotent)."""
+        cid, self._cid = getattr(self, "_cid", None), None
+        if cid is not None:
+            try:
+                self._p.disconnect(physicsClientId=cid)
+            except Exception:  # already gone (interpreter shutdown)
+                pass
+
+    def __enter__(self) -> "PyBulletDepthRenderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        self.close()

@@ -1,0 +1,288 @@
+"""Stage render-dataset: ``main(params, worlds, experts, primitives, out)`` writes dataset.h5.
+
+One sample per expert trajectory (schema in :mod:`e2eplan.render.dataset_io`): the camera sits at
+the start position with the flatness attitude of the start acceleration and yaw, the depth image
+of that world is rendered (PyBullet TinyRenderer by default), and the network's inputs and labels
+are moved into the start planning frame.
+
+Work is sharded by world (and a world's rows split beyond ``shard_images``): each task opens the
+worlds file itself, builds the scene once, renders its rows and returns uint16 images. Tasks run
+in a spawn pool (``workers``) or on a Dask cluster (``scheduler``); the parent writes the images
+in experts-row order, ``block_images`` at a time, so the file is the same for any worker count.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from e2eplan.artifacts import open_artifact, require_attr_match, write_artifact, write_dataset
+from e2eplan.config import Params, stage_config
+from e2eplan.errors import ArtifactError
+from e2eplan.expert.io import ExpertTable, read_experts
+from e2eplan.frames import cube_half_in_planning, flatness_quaternion, vectors_world_to_planning, world_to_planning
+from e2eplan.geometry import World
+from e2eplan.parallel import run_shards
+from e2eplan.primitives.io import PrimitiveLibrary, read_primitives
+from e2eplan.render.camera import Camera
+from e2eplan.render.config import RenderDatasetConfig
+from e2eplan.render.dataset_io import DATASET_SCHEMA, DEPTH_SCALE, depth_to_mm
+from e2eplan.world.io import WORLDS_SCHEMA
+
+
+# --------------------------------------------------------------------------- labels
+
+
+def sample_labels(table: ExpertTable, assignment: np.ndarray) -> dict[str, np.ndarray]:
+    """Every non-image dataset of the samples (one per expert row), shapes as DESIGN §6.
+
+    The planning frame of row m has its origin at start_state[m, 0] and heading start_yaw[m]
+    (:func:`e2eplan.frames.world_to_planning`, the transform build-primitives uses). The camera
+    attitude is the flatness attitude of the start acceleration and yaw.
+    """
+    p0, v0, a0 = table.start_state[:, 0], table.start_state[:, 1], table.start_state[:, 2]
+    yaw = table.start_yaw
+    M = len(table)
+    return {
+        "velocity": vectors_world_to_planning(v0[:, None, :], yaw)[:, 0],
+        "acceleration": vectors_world_to_planning(a0[:, None, :], yaw)[:, 0],
+        "goal": world_to_planning(table.goal[:, None, :], p0, yaw)[:, 0],
+        "position": p0.astype(np.float64),
+        "quaternion": flatness_quaternion(a0, yaw),
+        "world": table.world.astype(np.int32),
+        "expert": np.arange(M, dtype=np.int64),
+        "split": table.split.astype(np.int8),
+        "label_primitive": np.asarray(assignment, dtype=np.int32),
+        "label_points": world_to_planning(table.points, p0, yaw),
+        "label_box_center": world_to_planning(table.box_center, p0, yaw),
+        "label_box_half": cube_half_in_planning(table.box_half, yaw),
+    }
+
+
+# --------------------------------------------------------------------------- input checks
+
+
+def _stored_hash(path: str | os.PathLike, schema) -> str:
+    with open_artifact(path, schema) as f:
+        return str(f.attrs.get("content_sha256", ""))
+
+
+def _inputs_of(path: str | os.PathLike, schema) -> dict:
+    with open_artifact(path, schema) as f:
+        try:
+            return json.loads(f.attrs.get("inputs", "{}"))
+        except (TypeError, ValueError):
+            raise ArtifactError(f"{path}: root attribute 'inputs' is not valid JSON") from None
+
+
+def check_inputs(
+    params: Params,
+    worlds: str | os.PathLike,
+    experts: str | os.PathLike,
+    primitives: str | os.PathLike,
+    table: ExpertTable,
+    expert_attrs: dict,
+    lib: PrimitiveLibrary,
+    n_worlds: int,
+) -> None:
+    """Refuse mismatched inputs by name, each with a one-line ArtifactError."""
+    from e2eplan.expert.io import EXPERTS_SCHEMA
+    from e2eplan.primitives.io import PRIMITIVES_SCHEMA
+
+    worlds_hash = _stored_hash(worlds, WORLDS_SCHEMA)
+    experts_hash = _stored_hash(experts, EXPERTS_SCHEMA)
+    rec = _inputs_of(experts, EXPERTS_SCHEMA).get("worlds")
+    if not rec or "content_sha256" not in rec:
+        raise ArtifactError(f"{experts}: records no worlds input; cannot tell whether it was recorded from {worlds}")
+    if rec["content_sha256"] != worlds_hash:
+        raise ArtifactError(
+            f"{experts}: recorded from another worlds file ({rec.get('path', '?')}, content_sha256 "
+            f"{rec['content_sha256'][:12]}), not {worlds} ({worlds_hash[:12]})"
+        )
+    rec = _inputs_of(primitives, PRIMITIVES_SCHEMA).get("experts")
+    if not rec or "content_sha256" not in rec:
+        raise ArtifactError(f"{primitives}: records no experts input; cannot tell whether it was built from {experts}")
+    if rec["content_sha256"] != experts_hash:
+        raise ArtifactError(
+            f"{primitives}: built from another experts file ({rec.get('path', '?')}, content_sha256 "
+            f"{rec['content_sha256'][:12]}), not {experts} ({experts_hash[:12]})"
+        )
+    common = params.common
+    nl = common.pieces * common.lam
+    require_attr_match(experts, "Nλ (points per trajectory vs params pieces*lam)", nl, int(table.points.shape[1]))
+    require_attr_match(primitives, "Nλ (points per primitive vs params pieces*lam)", nl, lib.n_points)
+    lib.require_compatible(pieces=common.pieces, lam=common.lam, horizon=common.horizon)
+    if "horizon" in expert_attrs:
+        require_attr_match(experts, "horizon", float(common.horizon), float(expert_attrs["horizon"]))
+    require_attr_match(primitives, "number of labelled trajectories (assignment rows vs experts rows)", len(table), int(lib.assignment.shape[0]))
+    if len(table) == 0:
+        raise ArtifactError(f"{experts}: no trajectories; nothing to render")
+    if table.world.size and (int(table.world.min()) < 0 or int(table.world.max()) >= n_worlds):
+        raise ArtifactError(f"{experts}: world index {int(table.world.max())} outside the {n_worlds} worlds of {worlds}")
+
+
+# --------------------------------------------------------------------------- rendering tasks
+
+
+@dataclass(frozen=True)
+class RenderTask:
+    """The rows of one world for one worker: poses in, uint16 images out."""
+
+    worlds_path: str
+    """Worlds file (opened by the worker itself)."""
+    world_index: int
+    """Index in the worlds file's sorted names."""
+    camera: Camera
+    """Camera model."""
+    renderer: str
+    """'pybullet' or 'open3d'."""
+    rows: np.ndarray
+    """(n,) experts rows (seed the augmentation)."""
+    positions: np.ndarray
+    """(n, 3) camera body positions (world)."""
+    quaternions: np.ndarray
+    """(n, 4) camera body attitudes x y z w (world)."""
+    depth_noise_std: float = 0.0
+    """Augmentation: depth noise std at 1 m (grows with depth²); 0 off."""
+    dropout: float = 0.0
+    """Augmentation: pixel dropout probability; 0 off."""
+    seed: int = 0
+    """Augmentation seed."""
+
+
+def load_world(path: str | os.PathLike, index: int) -> World:
+    """World ``index`` (sorted-name order) of a worlds file, reading only that group."""
+    with open_artifact(path, WORLDS_SCHEMA) as f:
+        names = sorted(f["worlds"].keys())
+        if not 0 <= index < len(names):
+            raise ArtifactError(f"{path}: no world with index {index} ({len(names)} worlds)")
+        g = f["worlds"][names[index]]
+        return World(columns=g["columns"][()], rings=g["rings"][()], size=g.attrs["size"])
+
+
+def augment_depth(depth_m: np.ndarray, camera: Camera, rng: np.random.Generator, noise_std: float, dropout: float) -> np.ndarray:
+    """Depth noise N(0, (noise_std·z²)²) on returns, then pixel dropout (→ far); float32 (H, W) in [near, far]."""
+    d = np.asarray(depth_m, dtype=np.float64)
+    if noise_std > 0:
+        hit = d < camera.far
+        d = np.where(hit, d + rng.standard_normal(d.shape) * noise_std * d * d, d)
+    if dropout > 0:
+        d = np.where(rng.random(d.shape) < dropout, camera.far, d)
+    return camera.sanitize_depth(d)
+
+
+def render_task(task: RenderTask) -> np.ndarray:
+    """Render one task's rows: (n, H, W) uint16 millimetres. Builds the scene once."""
+    from e2eplan.render.base import make_renderer
+
+    world = load_world(task.worlds_path, task.world_index)
+    cam = task.camera
+    out = np.empty((len(task.rows), cam.height, cam.width), dtype=np.uint16)
+    augment = task.depth_noise_std > 0 or task.dropout > 0
+    with make_renderer(task.renderer, world, cam) as renderer:
+        for i, (row, p, q) in enumerate(zip(task.rows, task.positions, task.quaternions)):
+            depth = renderer.render(p, q)
+            if augment:
+                rng = np.random.default_rng(np.random.SeedSequence([int(task.seed), int(row)]))
+                depth = augment_depth(depth, cam, rng, task.depth_noise_std, task.dropout)
+            out[i] = depth_to_mm(depth, cam)
+    return out
+
+
+def plan_tasks(rows: np.ndarray, world: np.ndarray, max_images: int) -> list[tuple[int, np.ndarray]]:
+    """Group experts rows (increasing) by world, splitting beyond ``max_images``: [(world, rows)], by world then row."""
+    tasks = []
+    for w in np.unique(world[rows]):
+        mine = rows[world[rows] == w]
+        for s in range(0, len(mine), max_images):
+            tasks.append((int(w), mine[s : s + max_images]))
+    return tasks
+
+
+# --------------------------------------------------------------------------- the stage
+
+
+def _count_worlds(path: str | os.PathLike) -> int:
+    with open_artifact(path, WORLDS_SCHEMA) as f:
+        if "worlds" not in f:
+            raise ArtifactError(f"{path}: missing group /worlds")
+        return len(f["worlds"])
+
+
+def main(
+    params: Params,
+    worlds: str | os.PathLike,
+    experts: str | os.PathLike,
+    primitives: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    workers: int = 1,
+    scheduler: str | None = None,
+    quiet: bool = False,
+) -> Path:
+    """Render one depth image per expert trajectory and write the dataset to ``out``."""
+    cfg: RenderDatasetConfig = params.render_dataset
+    cam: Camera = params.common.camera
+    n_worlds = _count_worlds(worlds)
+    table, expert_attrs = read_experts(experts)
+    lib = read_primitives(primitives)
+    check_inputs(params, worlds, experts, primitives, table, expert_attrs, lib, n_worlds)
+    data = sample_labels(table, lib.assignment)
+    S, H, W = len(table), cam.height, cam.width
+
+    chunk = min(cfg.chunk_images, S)
+    block = max(chunk, (cfg.block_images + chunk - 1) // chunk * chunk)  # a whole number of chunks
+    out = Path(out)
+    inputs = {"worlds": worlds, "experts": experts, "primitives": primitives}
+    with write_artifact(out, DATASET_SCHEMA, config=stage_config(params, "common", "render_dataset"), inputs=inputs) as f:
+        depth = f.create_dataset(
+            "depth",
+            shape=(S, H, W),
+            dtype=np.uint16,
+            chunks=(chunk, H, W),
+            compression="gzip" if cfg.gzip_level > 0 else None,
+            compression_opts=cfg.gzip_level if cfg.gzip_level > 0 else None,
+            shuffle=cfg.shuffle,
+            track_times=False,
+        )
+        depth.attrs["depth_scale"] = DEPTH_SCALE
+        n_blocks = (S + block - 1) // block
+        for b, start in enumerate(range(0, S, block)):
+            rows = np.arange(start, min(start + block, S))
+            plan = plan_tasks(rows, table.world, cfg.shard_images)
+            tasks = [
+                RenderTask(
+                    worlds_path=str(worlds), world_index=w, camera=cam, renderer=cfg.renderer, rows=r,
+                    positions=data["position"][r], quaternions=data["quaternion"][r],
+                    depth_noise_std=cfg.depth_noise_std, dropout=cfg.dropout, seed=cfg.seed,
+                )
+                for w, r in plan
+            ]
+            desc = "render-dataset" if n_blocks == 1 else f"render-dataset {b + 1}/{n_blocks}"
+            images = run_shards(
+                render_task, tasks, workers=workers, scheduler=scheduler, description=desc,
+                unit="images", count=len, quiet=quiet,
+            )
+            buf = np.empty((len(rows), H, W), dtype=np.uint16)
+            for (_, r), img in zip(plan, images):
+                buf[r - start] = img
+            depth[start : start + len(rows)] = buf
+        for name, values in data.items():
+            write_dataset(f, name, values)
+        for key, value in cam.attrs().items():
+            f.attrs[key] = value
+        f.attrs["renderer"] = cfg.renderer
+        f.attrs["pieces"] = np.int64(params.common.pieces)
+        f.attrs["lam"] = np.int64(params.common.lam)
+        f.attrs["n_points"] = np.int64(params.common.pieces * params.common.lam)
+        f.attrs["horizon"] = float(params.common.horizon)
+        f.attrs["k"] = np.int64(lib.k)
+        f.attrs["samples"] = np.int64(S)
+        f.attrs["attitude"] = "flatness"
+        f.attrs["frame"] = "planning"
+        f.attrs["augmented"] = bool(cfg.augment)
+    return out
