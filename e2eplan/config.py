@@ -216,9 +216,14 @@ def build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
         key = f"{prefix}{name}"
         tp = hints[name]
         if dataclasses.is_dataclass(tp) and isinstance(value, dict):
-            base = fields[name].default_factory() if fields[name].default_factory is not dataclasses.MISSING else None  # type: ignore[misc]
-            merged = dataclasses.asdict(base) if base is not None else {}
-            kwargs[name] = build(tp, {**_shallow(merged, value)}, key + ".")
+            # a partial section starts from this field's own default (its default_factory may
+            # differ from the class defaults), then takes the given keys
+            base = getattr_default(fields[name])
+            unknown_nested = [k for k in value if base is not None and k not in {f.name for f in dataclasses.fields(base)}]
+            if unknown_nested:
+                raise ConfigError(f"unknown key '{key}.{unknown_nested[0]}' (known in this section: {', '.join(sorted(f.name for f in dataclasses.fields(base)))})")
+            merged = deep_merge(_as_plain(base), value) if base is not None else value
+            kwargs[name] = build(type(base) if base is not None else tp, merged, key + ".")
             continue
         coerced = _coerce(key, tp, value)
         _check_range(key, coerced, dict(fields[name].metadata))
@@ -240,9 +245,9 @@ def build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     return obj
 
 
-def _shallow(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
-    """Only the keys of ``update`` matter for building; defaults fill the rest."""
-    return dict(update)
+def _as_plain(obj: Any) -> dict[str, Any]:
+    """A dataclass instance as nested dicts of its field values (no deep copies of leaves)."""
+    return {f.name: (_as_plain(v) if dataclasses.is_dataclass(v := getattr(obj, f.name)) else v) for f in dataclasses.fields(obj)}
 
 
 def getattr_default(f: dataclasses.Field) -> Any:

@@ -5,3 +5,5 @@ gen_worlds:
 build_primitives:
   k: 100
   n_init: 10
+record_experts:
+  episodes_per_world: 24

@@ -10,3 +10,5 @@ build_primitives:
   k: 8
   n_init: 2
   warn_per_primitive: 1
+record_experts:
+  episodes_per_world: 8

@@ -89,3 +89,32 @@ def test_to_dict_round_trips(tmp_path):
     f = tmp_path / "resolved.yaml"
     f.write_text(yaml.safe_dump(to_dict(p)))
     assert load_params(params_file=f, cwd=tmp_path) == p
+
+
+def test_partial_nested_section_starts_from_the_field_default():
+    from dataclasses import dataclass, field
+
+    from e2eplan.config import build
+
+    @dataclass
+    class Inner:
+        a: int = 1
+        """a"""
+        b: int = 2
+        """b"""
+
+    @dataclass
+    class Outer:
+        inner: Inner = field(default_factory=lambda: Inner(a=5))
+        """inner"""
+
+    built = build(Outer, {"inner": {"b": 7}})
+    assert built.inner == Inner(a=5, b=7)
+    with pytest.raises(ConfigError, match="unknown key 'inner.c'"):
+        build(Outer, {"inner": {"c": 1}})
+
+
+def test_expert_solver_override_keeps_expert_defaults(tmp_path):
+    p = load_params(overrides=["record_experts.solver.memory=6"], cwd=tmp_path)
+    assert p.record_experts.solver.memory == 6
+    assert p.record_experts.solver.max_iterations == type(p.record_experts.solver)().max_iterations

@@ -77,6 +77,25 @@ def damped_solve(H: torch.Tensor, rhs: torch.Tensor, damping: float) -> tuple[to
     return torch.where(torch.isfinite(s), s, torch.zeros_like(s)), done
 
 
+def pd_shift(H: torch.Tensor, damping: float) -> torch.Tensor:
+    """μ (B,) ≥ damping·max|diag H| such that H + μI is positive definite (Cholesky tries, ×100 each).
+
+    Non-finite H get μ = 0 (the caller masks them)."""
+    B, D, _ = H.shape
+    eye = torch.eye(D, dtype=H.dtype, device=H.device)
+    finite = torch.isfinite(H).flatten(1).all(1)
+    Hc = torch.where(finite[:, None, None], H, eye.expand(B, D, D))
+    scale = Hc.diagonal(dim1=-2, dim2=-1).abs().amax(-1).clamp_min(1.0)
+    mu = float(damping) * scale
+    for _ in range(12):
+        _, info = torch.linalg.cholesky_ex(Hc + mu[:, None, None] * eye)
+        bad = info != 0
+        if not bool(bad.any()):
+            break
+        mu = torch.where(bad, mu * 100.0 + 1e-6 * scale, mu)
+    return torch.where(finite, mu, torch.zeros_like(mu))
+
+
 def newton_polish(
     objective: Objective,
     x: torch.Tensor,
@@ -87,10 +106,12 @@ def newton_polish(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """A few damped Newton steps with backtracking, per sample, to shrink ‖∇J‖ before differentiating.
 
-    Returns (x (B, D) detached, grad_norm (B,) = ‖∇J‖∞ at x, H (B, D, D) at x).
+    Returns the iterate with the smallest gradient seen per sample: (x (B, D) detached,
+    grad_norm (B,) = ‖∇J‖∞ at x, H (B, D, D) at x).
     """
     x = x.detach().clone()
     J, g, H = batched_hessian(objective, x)
+    best_x, best_g, best_H = x.clone(), g.abs().amax(-1), H.clone()
     for _ in range(steps):
         gn = g.abs().amax(-1)
         active = gn > grad_tol
@@ -112,7 +133,12 @@ def newton_polish(
         if not bool(accepted.any()):
             break
         J, g, H = batched_hessian(objective, x)
-    return x, g.abs().amax(-1), H
+        gn = g.abs().amax(-1)
+        improved = gn < best_g
+        best_x = torch.where(improved[:, None], x, best_x)
+        best_H = torch.where(improved[:, None, None], H, best_H)
+        best_g = torch.where(improved, gn, best_g)
+    return best_x, best_g, best_H
 
 
 def implicit_output(

@@ -44,7 +44,9 @@ def newton_solve(x0: torch.Tensor, head, tail, centers, half, limits: Limits | N
         return _single(x, h, t, c, hf, limits, rho, options)
 
     grad_fn = torch.func.vmap(torch.func.grad_and_value(f))
-    hess_fn = torch.func.vmap(torch.func.hessian(f))
+    # reverse-over-reverse: vmap of torch.func.hessian (forward-over-reverse) gave NaN rows for
+    # some samples in torch 2.13 while each per-sample Hessian was finite
+    hess_fn = torch.func.vmap(torch.func.jacrev(torch.func.grad(f)))
     batch_cost = lambda x: cost_x(x, head, tail, centers, half, limits, rho, options)  # noqa: E731
     B, n = x0.shape
     dev = x0.device

@@ -1,0 +1,161 @@
+"""Stage record-experts: ``main(params, worlds, out, ...)`` writes experts.h5 (schema e2eplan/experts).
+
+Work is sharded by (world, run of episodes); every episode draws from its own seed sequence
+(seed, world, episode) and each shard rebuilds its world's grid, so the artifact is byte-identical
+for any worker count, local pool or Dask cluster. Episodes are numbered globally as
+world_index · episodes_per_world + episode.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from e2eplan.config import Params, stage_config
+from e2eplan.expert.config import RecordExpertsConfig
+from e2eplan.expert.grid import build_grid
+from e2eplan.expert.io import SPLIT_CODES, ExpertTable, write_experts
+from e2eplan.expert.planner import PlannerSettings, run_episode
+from e2eplan.geometry import World
+from e2eplan.parallel import run_shards
+from e2eplan.world.io import read_worlds
+
+
+@dataclass(frozen=True)
+class Shard:
+    """A run of episodes of one world (everything a worker needs; picklable)."""
+
+    cfg: RecordExpertsConfig
+    settings: PlannerSettings
+    world_index: int
+    split: int
+    columns: np.ndarray
+    rings: np.ndarray
+    size: np.ndarray
+    episodes: tuple[int, ...]
+    """Episode numbers within the world."""
+
+
+@dataclass
+class ShardResult:
+    """Rows and counts of one shard."""
+
+    table: ExpertTable
+    failures: dict[str, int]
+    attempted: int
+    episodes: int
+    reached: int
+    timings: dict[str, float] = field(default_factory=dict)
+    """Seconds per phase (benchmark only; never written to the artifact)."""
+
+
+def settings_of(params: Params) -> PlannerSettings:
+    """The ``common`` values the expert needs."""
+    c = params.common
+    return PlannerSettings(pieces=c.pieces, lam=c.lam, limits=c.limits, rho=c.rho,
+                           drone_radius=c.drone_radius, horizon=c.horizon)
+
+
+def record_shard(shard: Shard) -> ShardResult:
+    """Fly the shard's episodes; deterministic in the shard's content."""
+    import time
+
+    cfg, st = shard.cfg, shard.settings
+    world = World(shard.columns, shard.rings, shard.size)
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    grid = build_grid(world, cfg.resolution, st.drone_radius, cfg.grid_margin)
+    timings["grid"] = time.perf_counter() - t0
+    tables, failures = [], Counter()
+    attempted = reached = 0
+    for e in shard.episodes:
+        ep = run_episode(world, grid, cfg, st, shard.world_index, e, timings)
+        attempted += ep.attempted
+        reached += int(ep.reached)
+        failures.update(ep.failures)
+        m = len(ep.steps)
+        if m == 0:
+            continue
+        tables.append(ExpertTable(
+            coeffs=np.stack([s.coeffs for s in ep.steps]),
+            durations=np.stack([s.durations for s in ep.steps]),
+            start_state=np.stack([s.head for s in ep.steps]),
+            start_yaw=np.array(ep.start_yaw, dtype=np.float64),
+            goal=np.stack([s.goal for s in ep.steps]),
+            world=np.full(m, shard.world_index, np.int32),
+            split=np.full(m, shard.split, np.int8),
+            episode=np.full(m, shard.world_index * cfg.episodes_per_world + e, np.int32),
+            step=np.array(ep.step_index, dtype=np.int32),
+            points=np.stack([s.points for s in ep.steps]),
+            box_center=np.stack([s.box_center for s in ep.steps]),
+            box_half=np.stack([s.box_half for s in ep.steps]),
+            energy=np.array([s.energy for s in ep.steps]),
+            cost=np.array([s.cost for s in ep.steps]),
+        ))
+    table = ExpertTable.concat(tables) if tables else ExpertTable.empty(st.pieces, st.lam)
+    return ShardResult(table=table, failures=dict(failures), attempted=attempted,
+                       episodes=len(shard.episodes), reached=reached, timings=timings)
+
+
+def _trajectories(result: ShardResult) -> int:
+    return len(result.table)
+
+
+def make_shards(params: Params, worlds_path: str | os.PathLike, workers: int) -> list[Shard]:
+    """Shards of consecutive episodes per world: about 4 per worker in all (results do not
+    depend on the split; fewer, longer shards rebuild fewer grids)."""
+    records = read_worlds(worlds_path)
+    cfg, st = params.record_experts, settings_of(params)
+    E = cfg.episodes_per_world
+    per_world = max(1, min(E, math.ceil(4 * workers / max(1, len(records)))))
+    chunk = math.ceil(E / per_world)
+    shards = []
+    for rec in records:
+        for s in range(0, E, chunk):
+            shards.append(Shard(cfg=cfg, settings=st, world_index=rec.index, split=SPLIT_CODES[rec.split],
+                                columns=rec.world.columns, rings=rec.world.rings, size=rec.world.size,
+                                episodes=tuple(range(s, min(s + chunk, E)))))
+    return shards
+
+
+def record(params: Params, worlds: str | os.PathLike, *, workers: int = 1, scheduler: str | None = None,
+           quiet: bool = False) -> list[ShardResult]:
+    """Run every shard (in shard order) without writing anything: for the stage and the benchmark."""
+    shards = make_shards(params, worlds, workers)
+    return run_shards(record_shard, shards, workers=workers, scheduler=scheduler, description="record-experts",
+                      unit="trajectories", count=_trajectories, quiet=quiet)
+
+
+def summarize(results: list[ShardResult]) -> dict:
+    """The /summary counts of a run."""
+    failures = Counter()
+    for r in results:
+        failures.update(r.failures)
+    return {
+        "attempted": int(sum(r.attempted for r in results)),
+        "recorded": int(sum(len(r.table) for r in results)),
+        "failures": {k: int(v) for k, v in sorted(failures.items())},
+        "episodes": int(sum(r.episodes for r in results)),
+        "episodes_reached": int(sum(r.reached for r in results)),
+    }
+
+
+def main(params: Params, worlds: str | os.PathLike, out: str | os.PathLike, *, workers: int = 1,
+         scheduler: str | None = None, quiet: bool = False) -> Path:
+    """Record expert trajectories in every world of ``worlds`` and write them to ``out``."""
+    results = record(params, worlds, workers=workers, scheduler=scheduler, quiet=quiet)
+    st = settings_of(params)
+    table = ExpertTable.concat([r.table for r in results]) if results else ExpertTable.empty(st.pieces, st.lam)
+    attrs = {"pieces": st.pieces, "lam": st.lam, "limits": asdict(st.limits), "rho": st.rho,
+             "drone_radius": st.drone_radius, "horizon": st.horizon,
+             "resolution": params.record_experts.resolution,
+             "replan_interval": params.record_experts.replan_interval}
+    out = Path(out)
+    write_experts(out, table, summary=summarize(results), attrs=attrs,
+                  config=stage_config(params, "common", "record_experts"), inputs={"worlds": worlds})
+    return out

@@ -1,0 +1,279 @@
+"""The differentiable corridor optimizer as a ``torch.nn.Module`` (DESIGN §8, §12).
+
+``CubeTrajectoryLayer.forward(head, tail, centers, half) -> (q, T, info)``:
+
+1. **Solve** every problem with the fast batched solver, gradients off (numba L-BFGS on the
+   CPU, the batched torch Newton solver on a GPU), warm-started from the cube centres.
+2. **Polish** with a few damped Newton steps in float64 to a small gradient, so that the
+   stationarity the implicit derivative relies on holds.
+3. **Backward** (``backward="implicit"``, default): return x* − stopgrad(H + εI)⁻¹∇ₓJ(x*, φ),
+   whose value is x* and whose gradient is −(H + εI)⁻¹∇²ₓφJ (:mod:`e2eplan.opt.implicit`),
+   φ = (centers, half, head, tail). Never by unrolling. Samples that did not converge get a zero
+   gradient and ``info.converged = False``. ``backward="unroll"`` instead differentiates
+   through ``unroll_iterations`` damped Newton iterations from the warm start (for comparison).
+
+Well-posedness (DESIGN §8): the waypoints are weakly tied to their cube centres
+(``tie_weight``), durations have a floor (``options.duration_floor``) and the Hessian is damped
+(``damping``·max|diag H|·I).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+import torch
+from torch import nn
+
+from e2eplan.opt.config import DEFAULT_RHO, Limits, SolverOptions
+from e2eplan.opt.errors import PlanInputError
+from e2eplan.opt.implicit import implicit_output, newton_polish, pd_shift
+from e2eplan.opt.objective_torch import cost_terms, cost_x, durations, join_x, split_x
+from e2eplan.traj import minco_torch, timemap
+
+
+class Backward(str, Enum):
+    """How gradients flow through the optimum."""
+
+    IMPLICIT = "implicit"
+    """Implicit function theorem at the polished optimum (default)."""
+    UNROLL = "unroll"
+    """Autograd through the solver iterations (memory grows with iterations; for comparison)."""
+
+
+@dataclass
+class LayerInfo:
+    """Per-sample diagnostics of one forward pass (tensors on the inputs' device)."""
+
+    converged: torch.Tensor
+    """(B,) bool: the polished solution is stationary (‖∇J‖∞ ≤ polish_tol·max(1, |J|)), finite."""
+    iterations: torch.Tensor
+    """(B,) int64: solver iterations (before the polish)."""
+    cost: torch.Tensor
+    """(B,) J at the returned solution."""
+    energy: torch.Tensor
+    """(B,) ∫‖jerk‖² dt of the returned trajectory."""
+    max_violation: torch.Tensor
+    """(B,) largest cube/limit violation found by the solver's dense check (m, m/s, m/s²)."""
+    grad_norm: torch.Tensor
+    """(B,) ‖∇ₓJ‖∞ after the polish."""
+    status: torch.Tensor
+    """(B,) int64 solver status (see e2eplan.opt.constants.STATUS_NAMES)."""
+
+
+def default_layer_options() -> SolverOptions:
+    """Solver options of the layer: softer, wider penalties and a tight tolerance.
+
+    The expert's defaults (weights 1e4–2e4, smoothing 1 cm) make a stiff objective whose
+    curvature changes over a centimetre; L-BFGS then stops at ‖∇J‖∞ ~ 1e-2…1 and Newton
+    polishing cannot reach the stationarity implicit differentiation needs (measured on bent
+    corridors: polished ‖∇J‖∞ up to 1e-2). With weights 1e3–2e3 and 5 cm smoothing, L-BFGS to
+    1e-7 then four to eight Newton steps reach ‖∇J‖∞ ≤ 1e-9 on the same problems, at the price
+    of cube violations up to ~5 mm (reported per sample in ``max_violation``).
+    """
+    return dataclasses.replace(
+        SolverOptions(),
+        weight_cube=2.0e3, smoothing_cube=5.0e-2,
+        weight_speed=1.0e3, weight_acc=1.0e3, weight_thrust=1.0e3, weight_tilt=1.0e3, smoothing_dyn=5.0e-2,
+        grad_tol=1.0e-7, rel_cost_tol=1.0e-15, max_iterations=2000,
+    )
+
+
+class CubeTrajectoryLayer(nn.Module):
+    """MINCO trajectory inside Nλ cubes, differentiable in the cubes and boundary states.
+
+    pieces N, lam λ: Nλ cubes per sample. limits, rho, options: the objective (as
+    :func:`e2eplan.opt.plan_in_cubes`); ``tie_weight`` overrides ``options.weight_tie`` (the weak
+    tie of waypoints to cube centres, which keeps the Hessian well posed). ``solver``: "numba",
+    "torch" or "auto" (numba on CPU inputs, torch on GPU inputs).
+    """
+
+    def __init__(
+        self,
+        pieces: int = 4,
+        lam: int = 5,
+        limits: Limits | None = None,
+        rho: float = DEFAULT_RHO,
+        options: SolverOptions | None = None,
+        backward: str | Backward = Backward.IMPLICIT,
+        *,
+        solver: str = "auto",
+        tie_weight: float | None = 1e-3,
+        damping: float = 1e-9,
+        polish_steps: int = 8,
+        polish_tol: float = 1e-6,
+        unroll_iterations: int = 80,
+    ) -> None:
+        super().__init__()
+        try:
+            self.backward_mode = Backward(backward)
+        except ValueError:
+            raise PlanInputError(f"backward must be 'implicit' or 'unroll', got {backward!r}") from None
+        if solver not in ("auto", "numba", "torch"):
+            raise PlanInputError(f"solver must be 'auto', 'numba' or 'torch', got {solver!r}")
+        options = default_layer_options() if options is None else options
+        if tie_weight is not None:
+            options = dataclasses.replace(options, weight_tie=float(tie_weight))
+        self.pieces, self.lam = int(pieces), int(lam)
+        self.limits = Limits() if limits is None else limits
+        self.rho = float(rho)
+        self.options = options
+        self.solver = solver
+        self.damping = float(damping)
+        self.polish_steps = int(polish_steps)
+        self.polish_tol = float(polish_tol)
+        self.unroll_iterations = int(unroll_iterations)
+
+    # ------------------------------------------------------------------ helpers
+
+    def extra_repr(self) -> str:
+        return f"pieces={self.pieces}, lam={self.lam}, rho={self.rho}, backward={self.backward_mode.value}"
+
+    def _objective(self, head, tail, centers, half):
+        lim, rho, opt = self.limits, self.rho, self.options
+        return lambda x: cost_x(x, head, tail, centers, half, lim, rho, opt)
+
+    def _check(self, head, tail, centers, half) -> None:
+        M = self.pieces * self.lam
+        B = centers.shape[0] if centers.dim() == 3 else -1
+        if centers.shape != (B, M, 3):
+            raise PlanInputError(f"centers must be (B, {M}, 3), got {tuple(centers.shape)}")
+        if half.shape not in ((B, M), (B, M, 3)):
+            raise PlanInputError(f"half must be (B, {M}) or (B, {M}, 3), got {tuple(half.shape)}")
+        if head.shape != (B, 3, 3) or (tail is not None and tail.shape != (B, 3, 3)):
+            raise PlanInputError("head and tail must be (B, 3, 3) rows p, v, a")
+
+    def _solve(self, head, tail, centers, half) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Fast solve, no gradients → (x0 warm start, x (B, 4N−3) float64, iterations, status, max_violation)."""
+        from e2eplan.opt.planner import plan_in_cubes_batch, warm_start
+
+        use_torch = self.solver == "torch" or (self.solver == "auto" and centers.device.type != "cpu")
+        np_ = lambda t: np.ascontiguousarray(t.detach().double().cpu().numpy())  # noqa: E731
+        res = plan_in_cubes_batch(
+            np_(head), np_(tail), np_(centers), np_(half), self.limits, rho=self.rho, options=self.options,
+            pieces=self.pieces, backend="torch" if use_torch else "numba", device=centers.device if use_torch else None,
+        )
+        tau = timemap.T_to_tau(np.maximum(res.T - self.options.duration_floor, 1e-9))
+        dev = centers.device
+        x = torch.as_tensor(np.concatenate([res.q.reshape(res.q.shape[0], -1), tau], 1), dtype=torch.float64, device=dev)
+        x = torch.where(torch.isfinite(x), x, torch.zeros_like(x))
+        q0, T0 = warm_start(np_(head), np_(tail), np_(centers), self.pieces, self.options)
+        tau0 = timemap.T_to_tau(np.maximum(T0 - self.options.duration_floor, 1e-9))
+        x0 = torch.as_tensor(np.concatenate([q0.reshape(q0.shape[0], -1), tau0], 1), dtype=torch.float64, device=dev)
+        as_t = lambda a, dt: torch.as_tensor(np.asarray(a), dtype=dt, device=dev)  # noqa: E731
+        return x0, x, as_t(res.iterations, torch.int64), as_t(res.status, torch.int64), as_t(res.max_violation, torch.float64)
+
+    def _unroll(self, params: tuple[torch.Tensor, ...], x0: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Damped Newton from x0 with the whole graph kept; → (x, ‖∇J‖∞ at the last iterate).
+
+        Each iteration's gradient and Hessian come from ``torch.func`` (vmap of grad and
+        hessian), which compose with autograd, so the returned x is differentiable in the
+        parameters through every iteration; the line-search step length is chosen without
+        gradient (it is piecewise constant in φ).
+        """
+        lim, rho, opt = self.limits, self.rho, self.options
+
+        def single(x, h, t, c, s):
+            return cost_x(x[None], h[None], t[None], c[None], s[None], lim, rho, opt)[0]
+
+        grad_fn = torch.func.vmap(torch.func.grad(single))
+        # reverse-over-reverse: vmap of forward-over-reverse (torch.func.hessian) gave NaN rows
+        # for some samples in torch 2.13 while the per-sample Hessian was finite
+        hess_fn = torch.func.vmap(torch.func.jacrev(torch.func.grad(single)))
+        batch = lambda x: cost_x(x, *params, lim, rho, opt)  # noqa: E731
+        x = x0.detach().clone()
+        eye = torch.eye(x.shape[1], dtype=x.dtype, device=x.device)
+        gnorm = torch.full((x.shape[0],), float("inf"), dtype=x.dtype, device=x.device)
+        for _ in range(self.unroll_iterations):
+            g = grad_fn(x, *params)
+            H = hess_fn(x, *params)
+            H = 0.5 * (H + H.transpose(-1, -2))
+            finite = torch.isfinite(H).flatten(1).all(1) & torch.isfinite(g).all(1)
+            H = torch.where(finite[:, None, None], H, eye.expand_as(H))
+            g = torch.where(finite[:, None], g, torch.zeros_like(g))
+            shift = pd_shift(H.detach(), self.damping)
+            step = torch.linalg.solve(H + shift[:, None, None] * eye, g)
+            with torch.no_grad():
+                J = batch(x)
+                dg = (g * step).sum(-1)
+                t = torch.ones_like(J)
+                accepted = torch.zeros_like(J, dtype=torch.bool)
+                for _ in range(20):
+                    Jt = batch(x - t[:, None] * step)
+                    better = ~accepted & torch.isfinite(Jt) & (Jt <= J - 1e-4 * t * dg + 1e-12 * J.abs().clamp_min(1.0))
+                    accepted |= better
+                    if bool(accepted.all()):
+                        break
+                    t = torch.where(accepted, t, 0.5 * t)
+                t = torch.where(accepted, t, torch.zeros_like(t))
+            x = x - t[:, None] * step
+            gnorm = g.detach().abs().amax(-1)
+        return x, gnorm
+
+    # ------------------------------------------------------------------ forward
+
+    def forward(
+        self, head: torch.Tensor, tail: torch.Tensor | None, centers: torch.Tensor, half: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, LayerInfo]:
+        """head (B,3,3), tail (B,3,3) or None (last cube centre at rest), centers (B,Nλ,3),
+        half (B,Nλ) (or (B,Nλ,3)) → q (B,N−1,3), T (B,N), info. Outputs have the centres' dtype."""
+        out_dtype = centers.dtype
+        if tail is None:
+            zeros = torch.zeros_like(centers[:, -1])
+            tail = torch.stack([centers[:, -1], zeros, zeros], dim=1)
+        self._check(head, tail, centers, half)
+        h64, t64, c64, s64 = (a.to(torch.float64) for a in (head, tail, centers, half))
+        finite_in = torch.stack(
+            [torch.isfinite(a.detach()).flatten(1).all(1) for a in (h64, t64, c64, s64)], 0
+        ).all(0)
+        clean = lambda a: torch.where(torch.isfinite(a), a, torch.zeros_like(a))  # noqa: E731
+        h64, t64, c64, s64 = (clean(a) for a in (h64, t64, c64, s64))
+        x0, x_solver, iterations, status, viol = self._solve(h64, t64, c64, s64)
+        detached = self._objective(h64.detach(), t64.detach(), c64.detach(), s64.detach())
+        live = self._objective(h64, t64, c64, s64)
+        needs_grad = torch.is_grad_enabled() and any(a.requires_grad for a in (head, tail, centers, half))
+
+        if self.backward_mode is Backward.UNROLL and needs_grad:
+            x_out, gnorm = self._unroll((h64, t64, c64, s64), x0)
+            with torch.no_grad():
+                J = detached(x_out.detach())
+            converged = finite_in & torch.isfinite(J) & (gnorm <= self.polish_tol * J.abs().clamp_min(1.0))
+        else:
+            x_star, gnorm, H = newton_polish(
+                detached, x_solver, steps=self.polish_steps, damping=self.damping,
+                grad_tol=0.1 * self.polish_tol,
+            )
+            with torch.no_grad():
+                J = detached(x_star)
+            converged = finite_in & torch.isfinite(J) & (gnorm <= self.polish_tol * J.abs().clamp_min(1.0))
+            if needs_grad:
+                x_out = implicit_output(live, x_star, H, damping=self.damping, mask=converged)
+            else:
+                x_out = x_star
+        q, tau = split_x(x_out, self.pieces)
+        T = durations(tau, self.options)
+        with torch.no_grad():
+            terms = cost_terms(*split_x(x_out.detach(), self.pieces), h64, t64, c64, s64, self.limits, self.rho, self.options)
+            cost = sum(terms.values())
+        info = LayerInfo(
+            converged=converged,
+            iterations=iterations,
+            cost=torch.where(torch.isfinite(cost), cost, torch.full_like(cost, float("inf"))).to(out_dtype),
+            energy=terms["energy"].to(out_dtype),
+            max_violation=viol.to(out_dtype),
+            grad_norm=gnorm.to(out_dtype),
+            status=status,
+        )
+        return q.to(out_dtype), T.to(out_dtype), info
+
+
+def trajectory_coefficients(head: torch.Tensor, tail: torch.Tensor, q: torch.Tensor, T: torch.Tensor) -> torch.Tensor:
+    """Coefficients (B, N, 6, 3) of the layer's output (differentiable), for losses on the trajectory."""
+    return minco_torch.coefficients(head, tail, q, T)
+
+
+def trajectory_energy(head: torch.Tensor, tail: torch.Tensor, q: torch.Tensor, T: torch.Tensor) -> torch.Tensor:
+    """∫‖jerk‖² dt (B,) of the layer's output (differentiable)."""
+    return minco_torch.energy(minco_torch.coefficients(head, tail, q, T), T)
