@@ -11,5 +11,14 @@ from e2eplan.opt.errors import PlanInputError
 from e2eplan.opt.planner import (BatchPlanResult, PlanResult, plan_in_cubes,
                                  plan_in_cubes_batch, warm_start)
 
-__all__ = ["DEFAULT_RHO", "Limits", "SolverOptions", "PlanInputError", "PlanResult",
+__all__ = ["CubeTrajectoryLayer", "LayerInfo", "Backward", "DEFAULT_RHO", "Limits", "SolverOptions", "PlanInputError", "PlanResult",
            "BatchPlanResult", "plan_in_cubes", "plan_in_cubes_batch", "warm_start"]
+
+
+def __getattr__(name: str):
+    """``CubeTrajectoryLayer`` and ``LayerInfo`` load torch only when first asked for."""
+    if name in ("CubeTrajectoryLayer", "LayerInfo", "Backward"):
+        from e2eplan.opt import layer
+
+        return getattr(layer, name)
+    raise AttributeError(f"module 'e2eplan.opt' has no attribute {name!r}")

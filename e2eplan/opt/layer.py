@@ -87,7 +87,9 @@ class CubeTrajectoryLayer(nn.Module):
     pieces N, lam λ: Nλ cubes per sample. limits, rho, options: the objective (as
     :func:`e2eplan.opt.plan_in_cubes`); ``tie_weight`` overrides ``options.weight_tie`` (the weak
     tie of waypoints to cube centres, which keeps the Hessian well posed). ``solver``: "numba",
-    "torch" or "auto" (numba on CPU inputs, torch on GPU inputs).
+    "torch" or "auto" (numba on CPU inputs, torch on GPU inputs). The polish runs up to
+    ``polish_steps`` Newton steps, stopping once ‖∇J‖∞ ≤ ``polish_target``; a sample counts as
+    converged when ‖∇J‖∞ ≤ ``polish_tol``·max(1, |J|) afterwards.
     """
 
     def __init__(
@@ -104,6 +106,7 @@ class CubeTrajectoryLayer(nn.Module):
         damping: float = 1e-9,
         polish_steps: int = 8,
         polish_tol: float = 1e-6,
+        polish_target: float = 1e-10,
         unroll_iterations: int = 80,
     ) -> None:
         super().__init__()
@@ -124,6 +127,7 @@ class CubeTrajectoryLayer(nn.Module):
         self.damping = float(damping)
         self.polish_steps = int(polish_steps)
         self.polish_tol = float(polish_tol)
+        self.polish_target = float(polish_target)
         self.unroll_iterations = int(unroll_iterations)
 
     # ------------------------------------------------------------------ helpers
@@ -243,7 +247,7 @@ class CubeTrajectoryLayer(nn.Module):
         else:
             x_star, gnorm, H = newton_polish(
                 detached, x_solver, steps=self.polish_steps, damping=self.damping,
-                grad_tol=0.1 * self.polish_tol,
+                grad_tol=self.polish_target,
             )
             with torch.no_grad():
                 J = detached(x_star)

@@ -1,0 +1,71 @@
+"""End to end: the tiny preset through every stage, by the CLI and by `dvc repro`."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+ENV = {**os.environ, "DVC_NO_ANALYTICS": "1", "MPLBACKEND": "Agg"}
+
+
+def cli(*args, cwd):
+    proc = subprocess.run([sys.executable, "-m", "e2eplan.cli", *args], cwd=cwd, env=ENV, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def inspect(path, cwd):
+    return json.loads(cli("inspect", str(path), "--json", cwd=cwd).stdout)
+
+
+def test_tiny_pipeline_by_cli(tmp_path):
+    t = ["--preset", "tiny", "-q"]
+    cli("gen-worlds", "--out", "worlds.h5", *t, cwd=tmp_path)
+    cli("record-experts", "--worlds", "worlds.h5", "--out", "experts.h5", "--workers", "2", *t, cwd=tmp_path)
+    cli("build-primitives", "--experts", "experts.h5", "--out", "primitives.h5", "--png", "primitives.png", *t, cwd=tmp_path)
+    cli("render-dataset", "--worlds", "worlds.h5", "--experts", "experts.h5", "--primitives", "primitives.h5",
+        "--out", "dataset.h5", "--png", "dataset.png", *t, cwd=tmp_path)
+    infos = {name: inspect(tmp_path / f"{name}.h5", tmp_path) for name in ("worlds", "experts", "primitives", "dataset")}
+    for name, info in infos.items():
+        assert info["valid"], (name, info["problems"])
+    experts = infos["experts"]["summary"]
+    assert experts["trajectories"] >= 100
+    assert set(experts["by_split"]) == {"train", "val", "test"} and experts["by_split"]["test"] > 0
+    assert infos["primitives"]["summary"]["k"] == 8
+    assert infos["dataset"]["summary"]["samples"] == experts["trajectories"]
+    # provenance chains: each artifact names the hash of what it was built from
+    assert infos["dataset"]["inputs"]["experts"]["content_sha256"] == infos["experts"]["content_sha256"]
+    assert infos["primitives"]["inputs"]["experts"]["content_sha256"] == infos["experts"]["content_sha256"]
+    assert infos["experts"]["inputs"]["worlds"]["content_sha256"] == infos["worlds"]["content_sha256"]
+    for png in ("primitives.png", "dataset.png"):
+        assert (tmp_path / png).read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.skipif(shutil.which("dvc") is None, reason="dvc not installed")
+def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
+    shutil.copy(ROOT / "dvc.yaml", tmp_path / "dvc.yaml")
+    (tmp_path / "e2eplan").symlink_to(ROOT / "e2eplan")
+    params = cli("params", "--preset", "tiny", "--yaml", cwd=tmp_path).stdout
+    (tmp_path / "params.yaml").write_text(params)
+
+    def dvc(*args):
+        proc = subprocess.run(["dvc", *args], cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        return proc.stdout
+
+    dvc("init", "--no-scm", "-q")
+    out = dvc("repro")
+    for stage in ("gen_worlds", "record_experts", "build_primitives", "render_dataset"):
+        assert f"Running stage '{stage}'" in out
+    assert inspect(tmp_path / "dataset.h5", tmp_path)["valid"]
+    assert "Running stage" not in dvc("repro")  # nothing changed: nothing reruns
+    (tmp_path / "params.yaml").write_text(params.replace("  k: 8\n", "  k: 6\n"))
+    out = dvc("repro")
+    assert "Running stage 'build_primitives'" in out and "Running stage 'render_dataset'" in out
+    assert "Running stage 'gen_worlds'" not in out and "Running stage 'record_experts'" not in out
+    assert inspect(tmp_path / "primitives.h5", tmp_path)["summary"]["k"] == 6
