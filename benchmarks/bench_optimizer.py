@@ -5,7 +5,12 @@ with iteration counts and the shares converged / feasible; the time of one objec
 gradient evaluation inside the kernel; solves per second of ``plan_in_cubes_batch`` for
 batches of 1, 3, 64 and 256 (on one core and on all cores numba is allowed).
 
-    python benchmarks/bench_optimizer.py [--problems 200] [--torch]
+    python benchmarks/bench_optimizer.py [--problems 200] [--limit-samples K] [--memory M]
+                                         [--torch]
+
+The single solves run on one thread (``numba.set_num_threads(1)``, the same as
+NUMBA_NUM_THREADS=1 for this code); the batches on 1 and on all threads numba may use. The
+machine is often shared: compare figures from one run only.
 """
 
 from __future__ import annotations
@@ -52,6 +57,7 @@ def eval_time_us(head, tail, centers, half, options, reps=20000):
     @njit
     def loop(n, x, h, t, c, hf, prm):
         g = np.empty(x.shape[0])
+        lu_count, lu_index = minco.lu_pattern(4)
         ab = np.empty((24, 13))
         cc = np.empty((24, 3))
         gc = np.empty((24, 3))
@@ -59,7 +65,7 @@ def eval_time_us(head, tail, centers, half, options, reps=20000):
         for _ in range(n):
             f, e = kernels.cost_grad(x, 4, h, t, c, hf, prm, ab, cc, gc, np.empty(4),
                                      np.empty(4), np.empty((3, 3)), np.empty((4, 3)),
-                                     np.empty(3), np.empty(3), g)
+                                     np.empty(3), np.empty(3), g, lu_count, lu_index)
             s += f
         return s
 
@@ -72,21 +78,29 @@ def eval_time_us(head, tail, centers, half, options, reps=20000):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problems", type=int, default=200)
+    ap.add_argument("--limit-samples", type=int, default=None,
+                    help="SolverOptions.limit_samples (default: the options' default)")
+    ap.add_argument("--memory", type=int, default=None,
+                    help="SolverOptions.memory, the L-BFGS pairs (default: the options' default)")
     ap.add_argument("--torch", action="store_true", help="also time the torch Newton path")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     probs = [corridor(rng) for _ in range(max(args.problems, 256))]
-    options = SolverOptions()
+    over = {k: v for k, v in (("limit_samples", args.limit_samples), ("memory", args.memory))
+            if v is not None}
+    options = SolverOptions(**over)
+    print(f"options: limit_samples {options.limit_samples}  memory {options.memory}  "
+          f"max_iterations {options.max_iterations}")
     t0 = time.perf_counter()
-    plan_in_cubes(*probs[0])
-    plan_in_cubes_batch(*(np.stack(a) for a in zip(*probs[:2])))
+    plan_in_cubes(*probs[0], options=options)
+    plan_in_cubes_batch(*(np.stack(a) for a in zip(*probs[:2])), options=options)
     print(f"first calls (numba compile or cache load): {time.perf_counter() - t0:.2f} s")
 
     numba.set_num_threads(1)
     times, its, conv, feas, costs = [], [], [], [], []
     for p in probs[:args.problems]:
         t0 = time.perf_counter()
-        r = plan_in_cubes(*p)
+        r = plan_in_cubes(*p, options=options)
         times.append(time.perf_counter() - t0)
         its.append(r.iterations)
         conv.append(r.converged)
@@ -103,10 +117,11 @@ def main() -> None:
     t_eval = eval_time_us(*probs[0], options)
     print(f"  one objective+gradient evaluation: {t_eval:.2f} us "
           f"(x ~{np.median(its):.0f} iterations x ~1.3 evaluations)")
-    r0 = plan_in_cubes(*probs[0], options=SolverOptions(max_iterations=0))
+    zero = SolverOptions(**over, max_iterations=0)
+    r0 = plan_in_cubes(*probs[0], options=zero)
     t0 = time.perf_counter()
     for p in probs[:100]:
-        plan_in_cubes(*p, options=SolverOptions(max_iterations=0))
+        plan_in_cubes(*p, options=zero)
     print(f"  Python wrapper + warm start + dense check (0 iterations): "
           f"{(time.perf_counter() - t0) / 100 * 1e3:.3f} ms  (status {r0.status})")
 
@@ -118,7 +133,7 @@ def main() -> None:
             reps = max(1, 256 // B)
             t0 = time.perf_counter()
             for _ in range(reps):
-                rb = plan_in_cubes_batch(*batch)
+                rb = plan_in_cubes_batch(*batch, options=options)
             dt = (time.perf_counter() - t0) / reps
             print(f"batch B={B:4d} threads={threads}: {B / dt:8.0f} solves/s  "
                   f"iterations median {np.median(rb.iterations):.0f}  "
@@ -130,7 +145,7 @@ def main() -> None:
         for B in (3, 64):
             batch = [np.stack(a) for a in zip(*probs[:B])]
             t0 = time.perf_counter()
-            rb = plan_in_cubes_batch(*batch, backend="torch")
+            rb = plan_in_cubes_batch(*batch, backend="torch", options=options)
             dt = time.perf_counter() - t0
             dev = "cuda" if torch.cuda.is_available() else "cpu"
             print(f"torch Newton B={B} on {dev}: {B / dt:.1f} solves/s, iterations median "

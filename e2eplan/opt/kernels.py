@@ -92,6 +92,21 @@ def _derivs(c: np.ndarray, i: int, t: float, out: np.ndarray) -> None:
 
 
 @jitable
+def _vel_acc_jerk(c: np.ndarray, i: int, t: float, out: np.ndarray) -> None:
+    """out[1:4] (3, 3) ← velocity, acceleration, jerk of piece i at local time t (as
+    :func:`_derivs`; out[0] untouched)."""
+    for d in range(3):
+        c1 = c[6 * i + 1, d]
+        c2 = c[6 * i + 2, d]
+        c3 = c[6 * i + 3, d]
+        c4 = c[6 * i + 4, d]
+        c5 = c[6 * i + 5, d]
+        out[1, d] = c1 + t * (2.0 * c2 + t * (3.0 * c3 + t * (4.0 * c4 + t * 5.0 * c5)))
+        out[2, d] = 2.0 * c2 + t * (6.0 * c3 + t * (12.0 * c4 + t * 20.0 * c5))
+        out[3, d] = 6.0 * c3 + t * (24.0 * c4 + t * 60.0 * c5)
+
+
+@jitable
 def _add_row(gc: np.ndarray, i: int, t: float, k: int, w: np.ndarray) -> None:
     """gc[6i + n, :] += β_k(t)[n] · w (3,): the gradient of a k-th derivative sample."""
     tp = 1.0
@@ -104,18 +119,33 @@ def _add_row(gc: np.ndarray, i: int, t: float, k: int, w: np.ndarray) -> None:
 
 
 @jitable
+def _pos_vel(c: np.ndarray, i: int, t: float, out: np.ndarray) -> None:
+    """out[0:2] (2, 3) ← position and velocity of piece i at local time t (as :func:`_derivs`)."""
+    for d in range(3):
+        c0 = c[6 * i, d]
+        c1 = c[6 * i + 1, d]
+        c2 = c[6 * i + 2, d]
+        c3 = c[6 * i + 3, d]
+        c4 = c[6 * i + 4, d]
+        c5 = c[6 * i + 5, d]
+        out[0, d] = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
+        out[1, d] = c1 + t * (2.0 * c2 + t * (3.0 * c3 + t * (4.0 * c4 + t * 5.0 * c5)))
+
+
+@jitable
 def cost_grad(x, n_pieces, head, tail, centers, half, prm, ab, c, gc, T, gT, gq, st, wv, wa,
-              grad):
+              grad, lu_count, lu_index):
     """x (n,) → (J, energy); writes ∇J to grad (n,). Work arrays: ab (6N, 13), c, gc (6N, 3),
-    T, gT (N,), gq (N−1, 3), st (4, 3), wv, wa (3,)."""
+    T, gT (N,), gq (N−1, 3), st (4, 3), wv, wa (3,); lu_count, lu_index:
+    :func:`~e2eplan.traj.minco.lu_pattern` of N (the sparse LU, same numbers as the banded)."""
     nq = 3 * (n_pieces - 1)
     q = x[:nq].reshape(n_pieces - 1, 3)
     for i in range(n_pieces):
         T[i] = prm.duration_floor + timemap.tau_to_T_scalar(x[nq + i])
     minco.fill_system(T, ab)
-    banded.factor(ab, minco.BAND, minco.BAND)
+    minco.factor_sparse(ab, lu_count, lu_index)
     minco.fill_rhs(head, tail, q, c)
-    banded.solve(ab, minco.BAND, minco.BAND, c)
+    minco.solve_sparse(ab, lu_count, lu_index, c)
     gc[:, :] = 0.0
     gT[:] = 0.0
     energy = minco.energy_partials(c, T, gc, gT)
@@ -129,7 +159,7 @@ def cost_grad(x, n_pieces, head, tail, centers, half, prm, ab, c, gc, T, gT, gq,
         for j in range(1, lam + 1):
             s = j / lam
             t = s * T[i]
-            _derivs(c, i, t, st)
+            _pos_vel(c, i, t, st)
             k = i * lam + j - 1
             dT = 0.0
             for d in range(3):
@@ -140,15 +170,16 @@ def cost_grad(x, n_pieces, head, tail, centers, half, prm, ab, c, gc, T, gT, gq,
                 cost += prm.w_cube * (v_hi + v_lo)
                 wv[d] = prm.w_cube * (g_hi - g_lo)
                 dT += wv[d] * st[1, d]
-            _add_row(gc, i, t, 0, wv)
-            gT[i] += dT * s
+            if wv[0] != 0.0 or wv[1] != 0.0 or wv[2] != 0.0:  # inside its cube: no gradient
+                _add_row(gc, i, t, 0, wv)
+                gT[i] += dT * s
     # dynamic limits at t = (j/K)·T_i
     ks = prm.limit_samples
     for i in range(n_pieces):
         for j in range(1, ks + 1):
             s = j / ks
             t = s * T[i]
-            _derivs(c, i, t, st)
+            _vel_acc_jerk(c, i, t, st)
             vv = 0.0
             aa = 0.0
             ff = 0.0
@@ -168,6 +199,8 @@ def cost_grad(x, n_pieces, head, tail, centers, half, prm, ab, c, gc, T, gT, gq,
             pt, gt = smoothed_l1(prm.cos_tilt * fn - fz, prm.mu_dyn)
             cost += (prm.w_speed * pv + prm.w_acc * pa + prm.w_thrust * (pf_hi + pf_lo)
                      + prm.w_tilt * pt)
+            if gv == 0.0 and ga == 0.0 and gf_hi == 0.0 and gf_lo == 0.0 and gt == 0.0:
+                continue  # within every limit: no gradient (the usual case)
             cv = prm.w_speed * gv / vn
             ca = prm.w_acc * ga / an
             cf = (prm.w_thrust * (gf_hi - gf_lo) + prm.w_tilt * gt * prm.cos_tilt) / fn
@@ -180,7 +213,8 @@ def cost_grad(x, n_pieces, head, tail, centers, half, prm, ab, c, gc, T, gT, gq,
             _add_row(gc, i, t, 1, wv)
             _add_row(gc, i, t, 2, wa)
             gT[i] += dT * s
-    minco.propagate_grad(ab, T, c, gc, gT, gq)
+    minco.solve_transposed_sparse(ab, lu_count, lu_index, gc)
+    minco.propagate_adjoint(T, c, gc, gT, gq)
     # weak tie of each waypoint to the centre of the last cube of its piece
     for i in range(n_pieces - 1):
         k = (i + 1) * lam - 1
@@ -263,7 +297,7 @@ def _finite(a) -> bool:
 @jitable
 def lbfgs(x, n_pieces, head, tail, centers, half, prm):
     """Minimise J from x (n,) in place with L-BFGS and a Lewis–Overton weak-Wolfe line search.
-    Returns (J, energy, iterations, status)."""
+    Returns (J, energy, iterations, evaluations, status)."""
     n = x.shape[0]
     n6 = 6 * n_pieces
     ab = np.empty((n6, 2 * minco.BAND + 1))
@@ -285,13 +319,15 @@ def lbfgs(x, n_pieces, head, tail, centers, half, prm):
     rho_s = np.zeros(m)
     alpha = np.zeros(m)
     hist = np.empty(prm.past + 1)
+    lu_count, lu_index = minco.lu_pattern(n_pieces)
     if not (_finite(x) and _finite(head) and _finite(tail) and _finite(centers)
             and _finite(half)):
-        return math.inf, math.inf, 0, NOT_FINITE
+        return math.inf, math.inf, 0, 0, NOT_FINITE
     f, e = cost_grad(x, n_pieces, head, tail, centers, half, prm, ab, c, gc, T, gT, gq, st,
-                     wv, wa, g)
+                     wv, wa, g, lu_count, lu_index)
+    evals = 1
     if not (math.isfinite(f) and _finite(g)):
-        return math.inf, math.inf, 0, NOT_FINITE
+        return math.inf, math.inf, 0, evals, NOT_FINITE
     n_mem = 0
     head_mem = 0
     status = MAX_ITER
@@ -357,7 +393,8 @@ def lbfgs(x, n_pieces, head, tail, centers, half, prm):
             for k in range(n):
                 x_new[k] = x[k] + step * d[k]
             f_new, e_new = cost_grad(x_new, n_pieces, head, tail, centers, half, prm, ab, c,
-                                     gc, T, gT, gq, st, wv, wa, g_new)
+                                     gc, T, gT, gq, st, wv, wa, g_new, lu_count, lu_index)
+            evals += 1
             dg = 0.0
             for k in range(n):
                 dg += d[k] * g_new[k]
@@ -380,7 +417,9 @@ def lbfgs(x, n_pieces, head, tail, centers, half, prm):
                 for k in range(n):
                     x_new[k] = x[k] + lo * d[k]
                 f_new, e_new = cost_grad(x_new, n_pieces, head, tail, centers, half, prm, ab,
-                                         c, gc, T, gT, gq, st, wv, wa, g_new)
+                                         c, gc, T, gT, gq, st, wv, wa, g_new, lu_count,
+                                         lu_index)
+                evals += 1
             else:
                 status = LINESEARCH_FAILED
                 break
@@ -408,17 +447,17 @@ def lbfgs(x, n_pieces, head, tail, centers, half, prm):
                 status = CONVERGED_COST
                 break
     if not math.isfinite(f):
-        return math.inf, math.inf, it, NOT_FINITE
-    return f, e, it, status
+        return math.inf, math.inf, it, evals, NOT_FINITE
+    return f, e, it, evals, status
 
 
 @jitable
 def _solve_into(x, n_pieces, head, tail, centers, half, prm, T, c):
     """Solve one problem in place (x (n,)); fill T (N,) and c (6N, 3) of the result;
-    → (J, energy, iterations, status, max_violation)."""
-    f, e, it, status = lbfgs(x, n_pieces, head, tail, centers, half, prm)
+    → (J, energy, iterations, evaluations, status, max_violation)."""
+    f, e, it, ev, status = lbfgs(x, n_pieces, head, tail, centers, half, prm)
     if status == NOT_FINITE:
-        return math.inf, math.inf, it, status, math.inf
+        return math.inf, math.inf, it, ev, status, math.inf
     n6 = 6 * n_pieces
     ab = np.empty((n6, 2 * minco.BAND + 1))
     nq = 3 * (n_pieces - 1)
@@ -430,27 +469,110 @@ def _solve_into(x, n_pieces, head, tail, centers, half, prm, T, c):
     banded.solve(ab, minco.BAND, minco.BAND, c)
     viol = dense_violation(n_pieces, c, T, head, centers, half, prm, np.empty((4, 3)))
     if not (_finite(c) and math.isfinite(viol)):
-        return math.inf, math.inf, it, NOT_FINITE, math.inf
-    return f, e, it, status, viol
+        return math.inf, math.inf, it, ev, NOT_FINITE, math.inf
+    return f, e, it, ev, status, viol
+
+
+@jitable
+def _T_to_tau(T: float) -> float:
+    """Scalar :func:`e2eplan.traj.timemap.T_to_tau` (T > 0)."""
+    if T > 1.0:
+        return math.sqrt(2.0 * T - 1.0) - 1.0
+    return 1.0 - math.sqrt(max(2.0 / T - 1.0, 0.0))
+
+
+@jitable
+def warm_start_x(n_pieces, head, tail, centers, prm, init_speed, init_duration_min, x):
+    """x (n,) ← the warm start of :func:`e2eplan.opt.planner.warm_start`, packed: waypoints at
+    the centres of the last cube of each piece, T_i = polyline length over piece i (head →
+    centres → tail) / init_speed, at least init_duration_min (that where not finite)."""
+    lam = prm.lam
+    nq = 3 * (n_pieces - 1)
+    for i in range(n_pieces - 1):
+        for d in range(3):
+            x[3 * i + d] = centers[(i + 1) * lam - 1, d]
+    for i in range(n_pieces):
+        length = 0.0
+        for j in range(lam):
+            k = i * lam + j  # segment k: node k → node k + 1 (node 0 head, M the tail)
+            ss = 0.0
+            for d in range(3):
+                a = head[0, d] if k == 0 else centers[k - 1, d]
+                b = tail[0, d] if k == n_pieces * lam - 1 else centers[k, d]
+                ss += (b - a) * (b - a)
+            length += math.sqrt(ss)
+        T0 = max(length / init_speed, init_duration_min)
+        if not math.isfinite(T0):
+            T0 = init_duration_min
+        x[nq + i] = _T_to_tau(T0 - prm.duration_floor)
+
+
+@jitable
+def _plan_into(x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
+               init_duration_min, T, c):
+    """One whole plan: the warm start into x (n,) when ``warm`` (else x holds the caller's
+    start), the solve, the dense check; a failed (non-finite) solve leaves the finite part of
+    the start in x, T from it and c = 0. → (J, energy, iterations, evaluations, status,
+    max_violation)."""
+    if warm:
+        warm_start_x(n_pieces, head, tail, centers, prm, init_speed, init_duration_min, x)
+    x0 = x.copy()
+    f, e, it, ev, status, viol = _solve_into(x, n_pieces, head, tail, centers, half, prm, T, c)
+    if status == NOT_FINITE:
+        nq = 3 * (n_pieces - 1)
+        for k in range(x.shape[0]):
+            x[k] = x0[k] if math.isfinite(x0[k]) else 0.0
+        for i in range(n_pieces):
+            T[i] = prm.duration_floor + timemap.tau_to_T_scalar(x[nq + i])
+        c[:, :] = 0.0
+    return f, e, it, ev, status, viol
 
 
 @njit(cache=True)
-def solve_one(x, n_pieces, head, tail, centers, half, prm, T, c):
-    """Compiled single solve: x (n,) updated in place, T (N,) and c (6N, 3) filled."""
-    return _solve_into(x, n_pieces, head, tail, centers, half, prm, T, c)
+def plan_one(x, warm, n_pieces, head, tail, centers, half, prm, init_speed, init_duration_min,
+             T, c):
+    """Compiled :func:`_plan_into` of one problem: x (n,) in and out, T (N,), c (6N, 3)
+    filled. → (J, energy, iterations, evaluations, status, max_violation)."""
+    return _plan_into(x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
+                      init_duration_min, T, c)
 
 
-@njit(cache=True, parallel=True)
-def solve_batch(x, n_pieces, head, tail, centers, half, prm, T, c, cost, energy, iters,
-                status, viol):
-    """Compiled batch: x (B, n) in place; head, tail (B, 3, 3); centers, half (B, M, 3);
-    T (B, N), c (B, 6N, 3) and the (B,) outputs filled. Problems run in parallel (prange)."""
-    for b in prange(x.shape[0]):
-        f, e, it, s, v = _solve_into(x[b], n_pieces, head[b], tail[b], centers[b], half[b],
-                                     prm, T[b], c[b])
+SERIAL_BATCH_MAX = 7
+"""Batches up to this size run on one thread (:func:`plan_batch_serial`): waking the thread
+pool costs more than it saves there, a lot more on a loaded machine (B = 3, two threads on a
+busy two-core machine: 370 solves/s parallel against 2,000 serial)."""
+
+
+@njit(cache=True)
+def plan_batch_serial(x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
+                      init_duration_min, T, c, cost, energy, iters, evals, status, viol):
+    """:func:`plan_batch` on the calling thread only (small batches)."""
+    for b in range(x.shape[0]):
+        f, e, it, ev, s, v = _plan_into(x[b], warm, n_pieces, head[b], tail[b], centers[b],
+                                        half[b], prm, init_speed, init_duration_min, T[b],
+                                        c[b])
         cost[b] = f
         energy[b] = e
         iters[b] = it
+        evals[b] = ev
+        status[b] = s
+        viol[b] = v
+
+
+@njit(cache=True, parallel=True)
+def plan_batch(x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
+               init_duration_min, T, c, cost, energy, iters, evals, status, viol):
+    """Compiled batch of :func:`_plan_into`, problems in parallel (prange), no Python per
+    problem: x (B, n) in and out; head, tail (B, 3, 3); centers, half (B, M, 3); T (B, N),
+    c (B, 6N, 3) and the (B,) outputs filled."""
+    for b in prange(x.shape[0]):
+        f, e, it, ev, s, v = _plan_into(x[b], warm, n_pieces, head[b], tail[b], centers[b],
+                                        half[b], prm, init_speed, init_duration_min, T[b],
+                                        c[b])
+        cost[b] = f
+        energy[b] = e
+        iters[b] = it
+        evals[b] = ev
         status[b] = s
         viol[b] = v
 
@@ -463,12 +585,13 @@ def objective(x, n_pieces, head, tail, centers, half, prm):
     f, e = cost_grad(x, n_pieces, head, tail, centers, half, prm,
                      np.empty((n6, 2 * minco.BAND + 1)), np.empty((n6, 3)), np.empty((n6, 3)),
                      np.empty(n_pieces), np.empty(n_pieces), np.empty((n_pieces - 1, 3)),
-                     np.empty((4, 3)), np.empty(3), np.empty(3), grad)
+                     np.empty((4, 3)), np.empty(3), np.empty(3), grad,
+                     *minco.lu_pattern(n_pieces))
     return f, e, grad
 
 
-_SOURCES = ("opt/kernels.py", "traj/banded.py", "traj/minco.py", "traj/poly.py",
-            "traj/timemap.py")
+_SOURCES = ("opt/kernels.py", "opt/constants.py", "traj/banded.py", "traj/minco.py",
+            "traj/poly.py", "traj/timemap.py")
 _cache_checked = False
 
 

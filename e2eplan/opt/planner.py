@@ -1,9 +1,10 @@
 """Plan a MINCO trajectory inside a chain of cubes: ``plan_in_cubes`` and its batched form.
 
 The heavy lifting is in :mod:`e2eplan.opt.kernels` (numba, compiled on the first call and
-cached on disk); this module validates shapes, builds the warm start (waypoints at the cube
-centres, durations from path length / ``init_speed``) and packs the results. Everything is
-float64 numpy in and out. The torch batched path (GPU-capable) is
+cached on disk): the warm start (waypoints at the cube centres, durations from path length /
+``init_speed``; :func:`warm_start` is its numpy twin), the solve and the dense check run in one
+compiled call per problem or per batch; this module validates shapes and options and packs
+the results. Everything is float64 numpy in and out. The torch batched path (GPU-capable) is
 :func:`e2eplan.opt.solver_torch.solve_torch`, reachable here with ``backend="torch"``.
 """
 
@@ -14,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from e2eplan.opt.constants import CONVERGED_STATUSES, NOT_FINITE, STATUS_NAMES  # noqa: F401
+from e2eplan.opt.constants import (CONVERGED_COST, CONVERGED_GRAD,  # noqa: F401
+                                    CONVERGED_STATUSES, NOT_FINITE, STATUS_NAMES)
 from e2eplan.opt.config import DEFAULT_RHO, Limits, SolverOptions
 from e2eplan.opt.errors import PlanInputError
 from e2eplan.traj import timemap
@@ -222,20 +224,27 @@ def plan_in_cubes_batch(head, tail, centers, half, limits: Limits | None = None,
     kernels.ensure_fresh_cache()
     B = centers.shape[0]
     init = _init(init, B, pieces, options)
-    q0, T0 = warm_start(head, tail, centers, pieces, options) if init is None else init
-    x = _pack_x(q0, T0, options)
-    x0 = x.copy()
+    if init is None:
+        x = np.empty((B, 4 * pieces - 3))
+    else:
+        x = _pack_x(init[0], init[1], options)
     prm = pack_params(limits, options, rho, lam)
     T = np.empty((B, pieces))
     c = np.empty((B, 6 * pieces, 3))
     cost = np.empty(B)
     energy = np.empty(B)
     iters = np.empty(B, dtype=np.int64)
+    evals = np.empty(B, dtype=np.int64)
     status = np.empty(B, dtype=np.int64)
     viol = np.empty(B)
-    kernels.solve_batch(x, pieces, head, tail, centers, half, prm, T, c, cost, energy, iters,
-                        status, viol)
-    return _finish(x, x0, T, c, cost, energy, iters, status, viol, pieces, options)
+    run = kernels.plan_batch if B > kernels.SERIAL_BATCH_MAX else kernels.plan_batch_serial
+    run(x, init is None, pieces, head, tail, centers, half, prm, float(options.init_speed),
+        float(options.init_duration_min), T, c, cost, energy, iters, evals, status, viol)
+    return BatchPlanResult(q=x[:, :3 * (pieces - 1)].reshape(B, pieces - 1, 3), T=T,
+                           coeffs=c.reshape(B, pieces, 6, 3), cost=cost, energy=energy,
+                           converged=(status == CONVERGED_GRAD) | (status == CONVERGED_COST),
+                           iterations=iters, max_violation=viol,
+                           feasible=viol <= options.feasibility_tol, status=status)
 
 
 def _finish(x, x0, T, c, cost, energy, iters, status, viol, pieces, options):
@@ -274,14 +283,15 @@ def plan_in_cubes(head, tail, centers, half, limits: Limits | None = None, *,
 
     kernels.ensure_fresh_cache()
     init = _init(init, 1, pieces, options)
-    q0, T0 = warm_start(head_b, tail_b, centers_b, pieces, options) if init is None else init
-    x = _pack_x(q0, T0, options)
-    x0 = x.copy()
-    prm = pack_params(limits, options, rho, lam)
-    T = np.empty((1, pieces))
-    c = np.empty((1, 6 * pieces, 3))
-    f, e, it, st, v = kernels.solve_one(x[0], pieces, head_b[0], tail_b[0], centers_b[0],
-                                        half_b[0], prm, T[0], c[0])
-    res = _finish(x, x0, T, c, np.array([f]), np.array([e]), np.array([it]), np.array([st]),
-                  np.array([v]), pieces, options)
-    return res.item(0)
+    x = np.empty(4 * pieces - 3) if init is None else _pack_x(init[0], init[1], options)[0]
+    T = np.empty(pieces)
+    c = np.empty((6 * pieces, 3))
+    f, e, it, _, st, v = kernels.plan_one(x, init is None, pieces, head_b[0], tail_b[0],
+                                          centers_b[0], half_b[0],
+                                          pack_params(limits, options, rho, lam),
+                                          float(options.init_speed),
+                                          float(options.init_duration_min), T, c)
+    return PlanResult(q=x[:3 * (pieces - 1)].reshape(pieces - 1, 3), T=T,
+                      coeffs=c.reshape(pieces, 6, 3), cost=f, energy=e,
+                      converged=st in CONVERGED_STATUSES, iterations=it, max_violation=v,
+                      feasible=v <= options.feasibility_tol, status=st)

@@ -74,12 +74,31 @@ def linearise_depth(buffer: np.ndarray, near: float, far: float) -> np.ndarray:
     return np.where(np.asarray(buffer) >= CLEAR_DEPTH, np.inf, z)
 
 
+def import_pybullet():
+    """Import pybullet without its "pybullet build time" banner on stderr (printed by C code)."""
+    import sys
+
+    if "pybullet" in sys.modules:
+        return sys.modules["pybullet"]
+    import os
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            import pybullet
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+    return pybullet
+
+
 class PyBulletDepthRenderer:
     """Depth images of one world from PyBullet's TinyRenderer (see the module docstring)."""
 
     def __init__(self, world: World, camera: Camera) -> None:
-        import pybullet as p
-
+        p = import_pybullet()
         self._p = p
         self.world = world
         self.camera = camera

@@ -124,8 +124,17 @@ def propagate_grad(ab_lu: np.ndarray, T: np.ndarray, c: np.ndarray, grad_c: np.n
     """Adjoint of c = A(T)⁻¹ b(q): given ∂J/∂c in grad_c (6N, 3) and explicit ∂J/∂T in grad_T,
     leave λ = A⁻ᵀ ∂J/∂c in grad_c (λ rows 0–2 / 6N−3… are ∂J/∂head / ∂J/∂tail), write ∂J/∂q
     (N−1, 3) to grad_q and add the implicit part to grad_T. ab_lu: :func:`banded.factor` of A."""
-    n_pieces = T.shape[0]
     banded.solve_transposed(ab_lu, BAND, BAND, grad_c)
+    propagate_adjoint(T, c, grad_c, grad_T, grad_q)
+
+
+@jitable
+def propagate_adjoint(T: np.ndarray, c: np.ndarray, lam: np.ndarray, grad_T: np.ndarray,
+                      grad_q: np.ndarray) -> None:
+    """The second half of :func:`propagate_grad`: given λ = A⁻ᵀ ∂J/∂c (6N, 3), write ∂J/∂q to
+    grad_q and add the implicit part −λᵀ (∂A/∂T) c to grad_T."""
+    n_pieces = T.shape[0]
+    grad_c = lam
     row = np.empty(NCOEF)
     for i in range(n_pieces - 1):
         for d in range(3):
@@ -207,3 +216,137 @@ def energy_grad(head: np.ndarray, tail: np.ndarray, q: np.ndarray,
     grad_q = np.zeros_like(q)
     propagate_grad(ab, T, c, grad_c, grad_T, grad_q)
     return float(e), grad_q, grad_T
+
+
+# --- sparse LU of A(T): the fast path's factor and solves -------------------------------------
+#
+# A(T)'s non-zeros sit at fixed places whatever T > 0 (each entry is a FALLING factor times a
+# power of T, or a constant), and so do those of its LU factors. Of the (6N, 13) band, the
+# factors fill about 40 % (N = 4: 129 of 312). :func:`lu_pattern` lists them once;
+# :func:`factor_sparse`, :func:`solve_sparse` and :func:`solve_transposed_sparse` then touch
+# only those, in the order :func:`banded.factor` / ``solve`` / ``solve_transposed`` do, so the
+# results are the same numbers (the skipped terms are products with structural zeros).
+
+L_COL, U_ROW, U_COL, L_ROW = 0, 1, 2, 3
+"""Lists of :func:`lu_pattern`: below-diagonal rows of column k of L, above-diagonal columns
+of row k of U, above-diagonal rows of column k of U, below-diagonal columns of row k of L."""
+
+
+@jitable
+def lu_pattern(n_pieces: int):
+    """→ (count (4, 6N), index (4, 6N, BAND)) int64: for each list kind (:data:`L_COL` …) and
+    row / column k, how many structural non-zeros the LU factors of A(T) have there and their
+    column / row indices, ascending (symbolic elimination of the pattern of A at T = 1)."""
+    n = 6 * n_pieces
+    p = BAND
+    ab = np.empty((n, 2 * p + 1))
+    fill_system(np.ones(n_pieces), ab)
+    nz = np.zeros((n, n), dtype=np.bool_)
+    for i in range(n):
+        for k in range(2 * p + 1):
+            j = i + k - p
+            if 0 <= j < n and ab[i, k] != 0.0:
+                nz[i, j] = True
+    for k in range(n):  # symbolic elimination, same loop as banded.factor
+        for i in range(k + 1, min(k + p, n - 1) + 1):
+            if nz[i, k]:
+                for j in range(k + 1, min(k + p, n - 1) + 1):
+                    if nz[k, j]:
+                        nz[i, j] = True
+    count = np.zeros((4, n), dtype=np.int64)
+    index = np.zeros((4, n, p), dtype=np.int64)
+    for k in range(n):
+        for m in range(max(0, k - p), min(k + p, n - 1) + 1):
+            if m > k and nz[m, k]:
+                index[L_COL, k, count[L_COL, k]] = m
+                count[L_COL, k] += 1
+            if m > k and nz[k, m]:
+                index[U_ROW, k, count[U_ROW, k]] = m
+                count[U_ROW, k] += 1
+            if m < k and nz[m, k]:
+                index[U_COL, k, count[U_COL, k]] = m
+                count[U_COL, k] += 1
+            if m < k and nz[k, m]:
+                index[L_ROW, k, count[L_ROW, k]] = m
+                count[L_ROW, k] += 1
+    return count, index
+
+
+@jitable
+def factor_sparse(ab: np.ndarray, count: np.ndarray, index: np.ndarray) -> None:
+    """In place: ab (6N, 13) ← its LU factors, as :func:`banded.factor` (band ``BAND``)."""
+    p = BAND
+    for k in range(ab.shape[0] - 1):
+        inv = ab[k, p]
+        for a in range(count[L_COL, k]):
+            i = index[L_COL, k, a]
+            lik = ab[i, p + k - i] / inv
+            ab[i, p + k - i] = lik
+            for b in range(count[U_ROW, k]):
+                j = index[U_ROW, k, b]
+                ab[i, p + j - i] -= lik * ab[k, p + j - k]
+
+
+@jitable
+def solve_sparse(ab: np.ndarray, count: np.ndarray, index: np.ndarray,
+                 rhs: np.ndarray) -> None:
+    """In place: rhs (6N, 3) ← A⁻¹ rhs, ab from :func:`factor_sparse` (as :func:`banded.solve`)."""
+    p = BAND
+    n = ab.shape[0]
+    for j in range(n):
+        r0 = rhs[j, 0]
+        r1 = rhs[j, 1]
+        r2 = rhs[j, 2]
+        for a in range(count[L_COL, j]):
+            i = index[L_COL, j, a]
+            lij = ab[i, p + j - i]
+            rhs[i, 0] -= lij * r0
+            rhs[i, 1] -= lij * r1
+            rhs[i, 2] -= lij * r2
+    for j in range(n - 1, -1, -1):
+        inv = 1.0 / ab[j, p]
+        r0 = rhs[j, 0] * inv
+        r1 = rhs[j, 1] * inv
+        r2 = rhs[j, 2] * inv
+        rhs[j, 0] = r0
+        rhs[j, 1] = r1
+        rhs[j, 2] = r2
+        for a in range(count[U_COL, j]):
+            i = index[U_COL, j, a]
+            uij = ab[i, p + j - i]
+            rhs[i, 0] -= uij * r0
+            rhs[i, 1] -= uij * r1
+            rhs[i, 2] -= uij * r2
+
+
+@jitable
+def solve_transposed_sparse(ab: np.ndarray, count: np.ndarray, index: np.ndarray,
+                            rhs: np.ndarray) -> None:
+    """In place: rhs (6N, 3) ← A⁻ᵀ rhs, ab from :func:`factor_sparse` (as
+    :func:`banded.solve_transposed`)."""
+    p = BAND
+    n = ab.shape[0]
+    for j in range(n):
+        inv = 1.0 / ab[j, p]
+        r0 = rhs[j, 0] * inv
+        r1 = rhs[j, 1] * inv
+        r2 = rhs[j, 2] * inv
+        rhs[j, 0] = r0
+        rhs[j, 1] = r1
+        rhs[j, 2] = r2
+        for a in range(count[U_ROW, j]):
+            i = index[U_ROW, j, a]
+            uji = ab[j, p + i - j]
+            rhs[i, 0] -= uji * r0
+            rhs[i, 1] -= uji * r1
+            rhs[i, 2] -= uji * r2
+    for j in range(n - 1, -1, -1):
+        r0 = rhs[j, 0]
+        r1 = rhs[j, 1]
+        r2 = rhs[j, 2]
+        for a in range(count[L_ROW, j]):
+            i = index[L_ROW, j, a]
+            lji = ab[j, p + i - j]
+            rhs[i, 0] -= lji * r0
+            rhs[i, 1] -= lji * r1
+            rhs[i, 2] -= lji * r2
