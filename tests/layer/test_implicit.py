@@ -4,7 +4,15 @@ import torch
 
 from e2eplan.opt.implicit import batched_hessian, damped_solve, implicit_output, newton_polish
 
-torch.set_default_dtype(torch.float64)
+import pytest
+
+
+@pytest.fixture(autouse=True)
+def _float64():
+    old = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    yield
+    torch.set_default_dtype(old)
 
 
 def _quadratic(A, phi):
