@@ -1,5 +1,5 @@
-# Parameters of the default pipeline (dvc repro). Generated from pipelines/default.yaml with
-# 'e2eplan params --preset default --yaml'; every key is explained by 'e2eplan params'.
+# Parameters of the default pipeline (dvc repro): pipelines/default.yaml resolved with
+# 'e2eplan params --preset default --yaml'. 'e2eplan params' explains every key.
 common:
   pieces: 4
   lam: 5
@@ -46,14 +46,63 @@ gen_worlds:
   test_fraction: 0.15
 record_experts:
   seed: 0
+  episodes_per_world: 16
+  resolution: 0.2
+  grid_margin: 0.05
+  search_margin: 3.0
+  box_max_half: 2.0
+  goal_push_radius: 2.5
+  replan_interval: 1.0
+  max_steps: 60
+  fallback_retries: 2
+  edge_offset: 1.5
+  start_height:
+  - 1.0
+  - 3.0
+  verify_samples: 64
+  box_tol: 0.02
+  limit_tol: 0.05
+  continuity_tol: 1.0e-06
+  strict_corridor: false
+  solver:
+    weight_cube: 20000.0
+    weight_speed: 10000.0
+    weight_acc: 10000.0
+    weight_thrust: 10000.0
+    weight_tilt: 10000.0
+    weight_tie: 0.0
+    cube_margin: 0.03
+    smoothing_cube: 0.01
+    smoothing_dyn: 0.01
+    limit_samples: 10
+    duration_floor: 0.02
+    init_speed: 2.0
+    init_duration_min: 0.1
+    max_iterations: 1000
+    memory: 8
+    grad_tol: 1.0e-05
+    rel_cost_tol: 1.0e-05
+    past: 3
+    max_linesearch: 40
+    check_samples: 32
+    feasibility_tol: 0.02
+    newton_damping: 1.0e-06
 build_primitives:
   k: 100
-  n_init: 10
+  n_init: 4
   max_iter: 300
   tol: 1.0e-06
   seed: 0
   warn_per_primitive: 10
   min_end_distance: 0.001
 render_dataset:
+  renderer: pybullet
+  chunk_images: 128
+  gzip_level: 4
+  shuffle: true
+  shard_images: 512
+  block_images: 8192
+  depth_noise_std: 0.0
+  dropout: 0.0
   seed: 0
 
