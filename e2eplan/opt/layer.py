@@ -41,6 +41,8 @@ class Backward(str, Enum):
     """Implicit function theorem at the polished optimum (default)."""
     UNROLL = "unroll"
     """Autograd through the solver iterations (memory grows with iterations; for comparison)."""
+    KKT = "kkt"
+    """Hard-constraint variant: the KKT system of the active cube faces (:mod:`e2eplan.opt.kkt`)."""
 
 
 @dataclass
@@ -113,7 +115,7 @@ class CubeTrajectoryLayer(nn.Module):
         try:
             self.backward_mode = Backward(backward)
         except ValueError:
-            raise PlanInputError(f"backward must be 'implicit' or 'unroll', got {backward!r}") from None
+            raise PlanInputError(f"backward must be 'implicit', 'unroll' or 'kkt', got {backward!r}") from None
         if solver not in ("auto", "numba", "torch"):
             raise PlanInputError(f"solver must be 'auto', 'numba' or 'torch', got {solver!r}")
         options = default_layer_options() if options is None else options
@@ -252,7 +254,14 @@ class CubeTrajectoryLayer(nn.Module):
             with torch.no_grad():
                 J = detached(x_star)
             converged = finite_in & torch.isfinite(J) & (gnorm <= self.polish_tol * J.abs().clamp_min(1.0))
-            if needs_grad:
+            if needs_grad and self.backward_mode is Backward.KKT:
+                from e2eplan.opt.kkt import kkt_output
+
+                x_out, _, _ = kkt_output(
+                    x_star, h64, t64, c64, s64, self.limits, self.rho, self.options, self.lam,
+                    mask=converged, damping=self.damping,
+                )
+            elif needs_grad:
                 x_out = implicit_output(live, x_star, H, damping=self.damping, mask=converged)
             else:
                 x_out = x_star
