@@ -197,7 +197,7 @@ def inspect_(
     file: Annotated[Path, typer.Argument(help="Any e2eplan artifact (.h5).")],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object (schema, provenance, datasets, summary, valid, problems).")] = False,
     png: Annotated[
-        Optional[Path], typer.Option("--png", help="Write a picture of the artifact where one exists (worlds: a top view).")
+        Optional[Path], typer.Option("--png", help="Write a picture: worlds (top view), experts (trajectories over the world), primitives (the library), dataset (depth images and the camera's view).")
     ] = None,
     world: Annotated[Optional[str], typer.Option("--world", help="With --png on a worlds file: which world (default: the first).")] = None,
     debug: DebugOpt = False,
@@ -314,7 +314,15 @@ def _png_plotters() -> dict:
             raise E2eplanError(f"{path}: its worlds input {worlds!r} is not there; the preview needs it")
         save_depth_preview(path, Path(worlds), out)
 
-    return {"e2eplan/primitives": primitives, "e2eplan/dataset": dataset}
+    def experts(path: Path, out: Path) -> None:
+        from e2eplan.expert.plot import save_experts_png
+
+        worlds = json.loads(_attr(path, "inputs")).get("worlds", {}).get("path")
+        if not worlds or not Path(worlds).exists():
+            raise E2eplanError(f"{path}: its worlds input {worlds!r} is not there; the picture needs it")
+        save_experts_png(path, Path(worlds), out)
+
+    return {"e2eplan/primitives": primitives, "e2eplan/dataset": dataset, "e2eplan/experts": experts}
 
 
 def _attr(path: Path, name: str) -> str:

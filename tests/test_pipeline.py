@@ -42,7 +42,8 @@ def test_tiny_pipeline_by_cli(tmp_path):
     assert infos["dataset"]["inputs"]["experts"]["content_sha256"] == infos["experts"]["content_sha256"]
     assert infos["primitives"]["inputs"]["experts"]["content_sha256"] == infos["experts"]["content_sha256"]
     assert infos["experts"]["inputs"]["worlds"]["content_sha256"] == infos["worlds"]["content_sha256"]
-    for png in ("primitives.png", "dataset.png"):
+    cli("inspect", "experts.h5", "--png", "experts.png", cwd=tmp_path)
+    for png in ("primitives.png", "dataset.png", "experts.png"):
         assert (tmp_path / png).read_bytes()[:4] == b"\x89PNG"
 
 
