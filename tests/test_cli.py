@@ -85,3 +85,41 @@ def test_debug_shows_traceback(tmp_path):
     proc = run("inspect", str(tmp_path / "nope.h5"), "--debug")
     assert proc.returncode != 0
     assert "Traceback" in proc.stderr
+
+
+@pytest.fixture(scope="module")
+def tiny_artifacts(tmp_path_factory):
+    d = tmp_path_factory.mktemp("stages")
+    small = ["--preset", "tiny", "--set", "record_experts.episodes_per_world=2", "-q"]
+    for args in (
+        ["gen-worlds", "--out", "worlds.h5"],
+        ["record-experts", "--worlds", "worlds.h5", "--out", "experts.h5"],
+        ["record-experts", "--worlds", "worlds.h5", "--out", "other.h5", "--set", "record_experts.seed=1"],
+        ["build-primitives", "--experts", "experts.h5", "--out", "primitives.h5", "--set", "build_primitives.k=3"],
+    ):
+        proc = run(*args, *small, cwd=d)
+        assert proc.returncode == 0, proc.stderr
+    return d
+
+
+STAGE_BAD = [
+    ("worlds of the wrong schema", ["record-experts", "--worlds", "primitives.h5", "--out", "x.h5"], 1, "wrong schema: expected e2eplan/worlds"),
+    ("missing worlds", ["record-experts", "--worlds", "nope.h5", "--out", "x.h5"], 1, "no such file"),
+    ("K larger than the data", ["build-primitives", "--experts", "experts.h5", "--out", "x.h5", "--set", "build_primitives.k=100000"], 2, "build_primitives.k"),
+    ("other N lambda", ["build-primitives", "--experts", "experts.h5", "--out", "x.h5", "--set", "common.lam=4"], 1, "incompatible Nλ"),
+    ("primitives of other experts", ["render-dataset", "--worlds", "worlds.h5", "--experts", "other.h5", "--primitives", "primitives.h5", "--out", "x.h5"], 1, "another experts file"),
+    ("truncated experts", ["build-primitives", "--experts", "cut.h5", "--out", "x.h5"], 1, "truncated or corrupt"),
+]
+
+
+@pytest.mark.parametrize("name, args, code, needle", STAGE_BAD, ids=[b[0] for b in STAGE_BAD])
+def test_stage_bad_input(name, args, code, needle, tiny_artifacts):
+    d = tiny_artifacts
+    (d / "cut.h5").write_bytes((d / "experts.h5").read_bytes()[:4000])
+    proc = run(*args, "--preset", "tiny", "-q", cwd=d)
+    assert proc.returncode == code, (proc.returncode, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert needle in lines[0]
+    assert "Traceback" not in proc.stderr
+    assert not (d / "x.h5").exists()
