@@ -118,3 +118,14 @@ def test_expert_solver_override_keeps_expert_defaults(tmp_path):
     p = load_params(overrides=["record_experts.solver.memory=6"], cwd=tmp_path)
     assert p.record_experts.solver.memory == 6
     assert p.record_experts.solver.max_iterations == type(p.record_experts.solver)().max_iterations
+
+
+def test_params_yaml_is_the_resolved_default_preset():
+    """params.yaml (what dvc repro reads) must equal pipelines/default.yaml resolved; regenerate
+    it with `e2eplan params --preset default --yaml` after changing a default."""
+    import yaml
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    on_disk = yaml.safe_load((root / "params.yaml").read_text())
+    assert on_disk == to_dict(load_params(preset="default", cwd=root))
