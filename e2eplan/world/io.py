@@ -9,6 +9,7 @@ import h5py
 import numpy as np
 
 from e2eplan.artifacts import Schema, open_artifact, register_schema
+from e2eplan.errors import ArtifactError
 from e2eplan.geometry import World
 
 SPLITS = ("train", "val", "test")
@@ -86,12 +87,15 @@ def read_worlds(path: str | os.PathLike) -> list[WorldRecord]:
     """Every world of a worlds file, in sorted-name order (the index other artifacts use)."""
     with open_artifact(path, WORLDS_SCHEMA) as f:
         if "worlds" not in f:
-            from e2eplan.errors import ArtifactError
-
             raise ArtifactError(f"{path}: missing group /worlds")
         out = []
         for i, name in enumerate(sorted(f["worlds"].keys())):
             g = f["worlds"][name]
+            for key in ("columns", "rings"):
+                if key not in g:
+                    raise ArtifactError(f"{path}: /worlds/{name} has no {key}")
+                if not np.all(np.isfinite(g[key][()])):
+                    raise ArtifactError(f"{path}: /worlds/{name}/{key} has non-finite values")
             out.append(
                 WorldRecord(
                     name=name,

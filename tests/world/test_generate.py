@@ -80,3 +80,16 @@ def test_split_fractions_are_deterministic():
     assert a == assign_splits(20, 0.15, 0.15, seed=3)
     assert a.count("test") == 3 and a.count("val") == 3
     assert assign_splits(20, 0.15, 0.15, seed=4) != a
+
+
+def test_reader_refuses_non_finite_obstacles(tmp_path):
+    import h5py
+
+    from e2eplan.errors import ArtifactError
+
+    path = stage.main(_params(tmp_path), tmp_path / "w.h5", quiet=True)
+    with h5py.File(path, "r+") as f:
+        name = sorted(f["worlds"])[0]
+        f["worlds"][name]["columns"][0, 0] = np.nan
+    with pytest.raises(ArtifactError, match="non-finite"):
+        read_worlds(path)
