@@ -35,6 +35,12 @@ CLEAR_DEPTH = np.float32(1.0 - 2.0**-24)
 """TinyRenderer's depth-buffer clear value: buffer values at or above it are no return."""
 NEAR_FACTOR = 0.5
 """Render near plane as a fraction of the camera's near."""
+VISIBLE = [1.0, 1.0, 1.0, 1.0]
+"""RGBA of a drawn body."""
+HIDDEN = [1.0, 1.0, 1.0, 0.0]
+"""RGBA of a culled body: TinyRenderer skips fully transparent shapes."""
+CULL_MARGIN = 0.05
+"""Added to every bounding-sphere radius (m) by the frustum culling."""
 GL_FROM_OPTICAL = np.diag([1.0, -1.0, -1.0])
 """OpenGL eye axes (x right, y up, z backwards) in optical coordinates (x right, y down, z forward)."""
 
@@ -97,11 +103,12 @@ def import_pybullet():
 class PyBulletDepthRenderer:
     """Depth images of one world from PyBullet's TinyRenderer (see the module docstring)."""
 
-    def __init__(self, world: World, camera: Camera) -> None:
+    def __init__(self, world: World, camera: Camera, *, cull: bool = True) -> None:
         p = import_pybullet()
         self._p = p
         self.world = world
         self.camera = camera
+        self.cull = bool(cull)
         self._near = NEAR_FACTOR * camera.near
         self._far = camera.far
         self._proj = tuple(projection_matrix(camera, self._near, self._far).T.reshape(-1))
@@ -127,17 +134,57 @@ class PyBulletDepthRenderer:
 
     def _build(self) -> None:
         p, cid = self._p, self._cid
-        meshes = [cylinder_mesh(c) for c in self.world.columns] + [torus_mesh(r) for r in self.world.rings]
-        meshes += list(bound_planes(self.world, bounds_margin(self.world, self.camera.far)))
-        for mesh in meshes:
+        obstacles = [cylinder_mesh(c) for c in self.world.columns] + [torus_mesh(r) for r in self.world.rings]
+        planes = list(bound_planes(self.world, bounds_margin(self.world, self.camera.far)))
+        bodies, centres, radii = [], [], []
+        for k, mesh in enumerate(obstacles + planes):
             centre = mesh.vertices.mean(axis=0)
             vs = p.createVisualShape(
                 p.GEOM_MESH,
                 vertices=(mesh.vertices - centre).tolist(),
                 indices=mesh.triangles.reshape(-1).astype(int).tolist(),
+                rgbaColor=VISIBLE,
                 physicsClientId=cid,
             )
-            self._body(vs, tuple(centre))
+            body = self._body(vs, tuple(centre))
+            if k < len(obstacles):  # ground and ceiling are always drawn
+                bodies.append(body)
+                centres.append(centre)
+                radii.append(np.linalg.norm(mesh.vertices - centre, axis=1).max())
+        self._cull_bodies = np.asarray(bodies, dtype=int)
+        self._cull_centres = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+        self._cull_radii = np.asarray(radii, dtype=np.float64) + CULL_MARGIN
+        self._shown = np.ones(len(bodies), dtype=bool)
+
+    def _cull(self, position_world: np.ndarray, quaternion_xyzw: np.ndarray) -> None:
+        """Hide the obstacles whose bounding sphere lies wholly outside the view frustum.
+
+        TinyRenderer's cost grows with the triangles it is given; a hidden (alpha 0) body is
+        skipped. The test is conservative (bounding spheres, a margin), so the image is the same.
+        """
+        if not self.cull or self._cull_bodies.size == 0:
+            return
+        R = optical_to_world(quaternion_xyzw)
+        c = (self._cull_centres - position_world) @ R  # optical coordinates (K, 3)
+        r = self._cull_radii
+        cam = self.camera
+        ah = np.arctan((cam.width / 2.0) / cam.fx)
+        av = np.arctan((cam.height / 2.0) / cam.fy)
+        x, y, z = c[:, 0], c[:, 1], c[:, 2]
+        outside = (
+            (z < self._near - r)
+            | (z > self._far + r)
+            | (x * np.cos(ah) - z * np.sin(ah) > r)
+            | (-x * np.cos(ah) - z * np.sin(ah) > r)
+            | (y * np.cos(av) - z * np.sin(av) > r)
+            | (-y * np.cos(av) - z * np.sin(av) > r)
+        )
+        show = ~outside
+        for k in np.flatnonzero(show != self._shown):
+            self._p.changeVisualShape(
+                int(self._cull_bodies[k]), -1, rgbaColor=VISIBLE if show[k] else HIDDEN, physicsClientId=self._cid
+            )
+        self._shown = show
 
     # ------------------------------------------------------------------ rendering
 
@@ -145,6 +192,7 @@ class PyBulletDepthRenderer:
         """TinyRenderer's raw depth buffer (H, W) float32 in [0, 1] for the pose."""
         p = self._p
         pos, q = check_pose(position_world, quaternion_xyzw)
+        self._cull(pos, q)
         view = tuple(view_matrix(pos, q).T.reshape(-1))
         _, _, _, depth, _ = p.getCameraImage(
             self.camera.width,

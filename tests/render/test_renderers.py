@@ -204,3 +204,28 @@ def test_small_camera_and_close_is_idempotent():
     np.testing.assert_allclose(out["pybullet"][10, 16], 3.5, atol=0.02)  # odd width: the centre pixel is on the axis
     assert np.median(np.abs(out["pybullet"] - out["open3d"])) < 1e-3
     assert out["open3d"].max() == np.float32(8.0)
+
+
+def test_pybullet_frustum_culling_leaves_the_image_unchanged():
+    """Culled (hidden) bodies lie wholly outside the view: the images are bit-identical."""
+    import numpy as np
+
+    from e2eplan.config import load_params
+    from e2eplan.frames import flatness_quaternion
+    from e2eplan.render.camera import Camera
+    from e2eplan.render.pybullet_renderer import PyBulletDepthRenderer
+    from e2eplan.world.generate import generate_world
+
+    world = generate_world(load_params(overrides=["gen_worlds.width=30", "gen_worlds.length=30"]).gen_worlds, 0)
+    rng = np.random.default_rng(1)
+    plain = PyBulletDepthRenderer(world, Camera(), cull=False)
+    culled = PyBulletDepthRenderer(world, Camera(), cull=True)
+    hidden = 0
+    for _ in range(25):
+        pos = np.array([rng.uniform(1, 29), rng.uniform(1, 29), rng.uniform(0.5, 4.0)])
+        q = flatness_quaternion(rng.normal(0, 3, 3), rng.uniform(-np.pi, np.pi))
+        np.testing.assert_array_equal(plain.render(pos, q), culled.render(pos, q))
+        hidden += int((~culled._shown).sum())
+    assert hidden > 0  # the culling did hide something
+    plain.close()
+    culled.close()
