@@ -116,7 +116,7 @@ def main() -> None:
           f"{options.feasibility_tol} ) {np.mean(feas):.3f}  median cost {np.median(costs):.2f}")
     t_eval = eval_time_us(*probs[0], options)
     print(f"  one objective+gradient evaluation: {t_eval:.2f} us "
-          f"(x ~{np.median(its):.0f} iterations x ~1.3 evaluations)")
+          f"(x ~{np.median(its):.0f} iterations x ~2.0 evaluations per iteration, as last instrumented)")
     zero = SolverOptions(**over, max_iterations=0)
     r0 = plan_in_cubes(*probs[0], options=zero)
     t0 = time.perf_counter()
