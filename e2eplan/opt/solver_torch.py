@@ -67,8 +67,8 @@ def newton_solve(x0: torch.Tensor, head, tail, centers, half, limits: Limits | N
         active &= ~done
         if not bool(active.any()):
             break
-        with torch.no_grad():
-            H = hess_fn(x, head, tail, centers, half)
+        # not under no_grad: torch.func's jacrev there gave NaN rows / internal asserts (2.13)
+        H = hess_fn(x.detach(), head.detach(), tail.detach(), centers.detach(), half.detach()).detach()
         H = 0.5 * (H + H.transpose(-1, -2))
         H = torch.where(torch.isfinite(H), H, torch.zeros_like(H))
         evals, evecs = torch.linalg.eigh(H)
