@@ -165,3 +165,17 @@ def test_no_nan_in_outputs_or_gradients(seed, speed, half, collapse):
         loss.backward()
         for t in (hd, c, h):
             assert torch.isfinite(t.grad).all()
+
+
+def test_torch_solver_converges_like_numba_on_layer_problems():
+    """The GPU-capable batched Newton path reaches the numba L-BFGS optimum (regression: its
+    Hessian was once taken under no_grad, where torch.func gave NaN rows)."""
+    from e2eplan.opt.planner import plan_in_cubes_batch
+
+    head, centers, half = bent_corridor(6, seed=11)
+    tail = torch.stack([centers[:, -1], torch.zeros_like(centers[:, -1]), torch.zeros_like(centers[:, -1])], 1)
+    args = [a.numpy() for a in (head, tail, centers, half)]
+    a = plan_in_cubes_batch(*args, options=default_layer_options())
+    b = plan_in_cubes_batch(*args, options=default_layer_options(), backend="torch")
+    assert a.converged.all() and b.converged.all()
+    np.testing.assert_allclose(b.cost, a.cost, rtol=1e-6)
