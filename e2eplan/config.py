@@ -29,21 +29,15 @@ from typing import Any
 import yaml
 
 from e2eplan.errors import ConfigError
+from e2eplan.fields import param
 
 PRESETS_DIR = Path(__file__).resolve().parent.parent / "pipelines"
 """Where the named presets (``tiny``, ``default``, ``paper``) live."""
 
 
-def param(default: Any = dataclasses.MISSING, *, default_factory: Any = dataclasses.MISSING, **checks: Any) -> Any:
-    """A dataclass field with range checks: ``ge``, ``gt``, ``le``, ``lt``, ``choices``."""
-    if default_factory is not dataclasses.MISSING:
-        return field(default_factory=default_factory, metadata=checks)
-    return field(default=default, metadata=checks)
-
-
 # --------------------------------------------------------------------------- the sections
 
-from e2eplan.opt.config import DEFAULT_RHO, Limits, SolverOptions  # noqa: E402
+from e2eplan.opt.config import DEFAULT_RHO, Limits  # noqa: E402
 from e2eplan.render.camera import Camera  # noqa: E402
 from e2eplan.expert.config import RecordExpertsConfig  # noqa: E402
 from e2eplan.primitives.config import BuildPrimitivesConfig  # noqa: E402

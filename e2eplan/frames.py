@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from e2eplan.traj.flatness import GRAVITY
+
 
 def yaw_rotation(yaw: np.ndarray | float) -> np.ndarray:
     """Rotation R (..., 3, 3) with columns the planning axes in world coordinates: p_world = R p_plan."""
@@ -84,7 +86,7 @@ def cube_half_in_planning(box_half_world: np.ndarray, yaw: np.ndarray | float) -
     return np.minimum(np.minimum(h[..., 0] / k, h[..., 1] / k), h[..., 2])
 
 
-def flatness_quaternion(acceleration_world: np.ndarray, yaw: np.ndarray | float, g: float = 9.81) -> np.ndarray:
+def flatness_quaternion(acceleration_world: np.ndarray, yaw: np.ndarray | float, g: float = GRAVITY) -> np.ndarray:
     """Body attitude (..., 4) x, y, z, w from differential flatness: thrust along body z.
 
     z_b = (a + g e_z)/‖a + g e_z‖; x_b is the heading (cos ψ, sin ψ, 0) projected orthogonal to

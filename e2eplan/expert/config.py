@@ -4,11 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from e2eplan.fields import param
+
 from e2eplan.opt.config import SolverOptions
-
-
-def _param(default, **checks):
-    return field(default=default, metadata=checks)
 
 
 @dataclass
@@ -28,46 +26,46 @@ class ExpertSolverOptions(SolverOptions):
 class RecordExpertsConfig:
     """Settings of this stage (the limits, ρ, N, λ, drone radius and horizon D come from ``common``)."""
 
-    seed: int = _param(0, ge=0)
+    seed: int = param(0, ge=0)
     """Seed of the stage's randomness; episode e of world w uses SeedSequence([seed, w, e])."""
-    episodes_per_world: int = _param(16, ge=1, le=100000)
+    episodes_per_world: int = param(16, ge=1, le=100000)
     """Episodes flown in every world (train, val and test worlds alike; rows carry the split)."""
-    resolution: float = _param(0.2, ge=0.02, le=2.0)
+    resolution: float = param(0.2, ge=0.02, le=2.0)
     """Edge length (m) of the cubic cells of the occupancy grid."""
-    grid_margin: float = _param(0.05, ge=0.0, le=2.0)
+    grid_margin: float = param(0.05, ge=0.0, le=2.0)
     """Extra clearance (m) of a free cell: a cell is free when the exact signed distance at its
     centre exceeds drone_radius + half cell diagonal + grid_margin, so every box made of free
     cells keeps more than drone_radius + grid_margin from every obstacle, ground and ceiling."""
-    search_margin: float = _param(3.0, ge=0.0, le=100.0)
+    search_margin: float = param(3.0, ge=0.0, le=100.0)
     """The path search is confined to the bounding box of start and local goal grown by this
     much (m) in x and y (all heights): bounded work per step, also when no path exists."""
-    box_max_half: float = _param(2.0, gt=0.0, le=50.0)
+    box_max_half: float = param(2.0, gt=0.0, le=50.0)
     """Largest half extent (m) of a corridor box along each axis."""
-    goal_push_radius: float = _param(2.5, ge=0.0, le=50.0)
+    goal_push_radius: float = param(2.5, ge=0.0, le=50.0)
     """A local goal in an occupied cell moves to the nearest free cell within this distance (m);
     none there counts as failure ``goal_blocked``."""
-    replan_interval: float = _param(1.0, gt=0.0, le=60.0)
+    replan_interval: float = param(1.0, gt=0.0, le=60.0)
     """Time (s) flown along each recorded trajectory before planning again from the reached state."""
-    max_steps: int = _param(60, ge=1, le=100000)
+    max_steps: int = param(60, ge=1, le=100000)
     """Largest number of replanning steps (attempts, failed ones included) of an episode; an
     episode still short of the goal then ends unreached."""
-    fallback_retries: int = _param(2, ge=0, le=1000)
+    fallback_retries: int = param(2, ge=0, le=1000)
     """After a failed step, keep flying the last verified trajectory one more replan_interval and
     plan again, at most this many times in a row (0: a failed step ends the episode)."""
-    edge_offset: float = _param(1.5, ge=0.0, le=100.0)
+    edge_offset: float = param(1.5, ge=0.0, le=100.0)
     """Distance (m) of the start and the global goal from their map edges (inside the free band
     that gen-worlds keeps, ``gen_worlds.edge_band``)."""
     start_height: tuple[float, float] = (1.0, 3.0)
     """Range (min, max) of the heights (m) of starts and global goals, uniform; clipped to keep
     the grid's clearance from ground and ceiling."""
-    verify_samples: int = _param(64, ge=4, le=100000)
+    verify_samples: int = param(64, ge=4, le=100000)
     """Samples per piece of the dense verification of every trajectory (clearance, limits)."""
-    box_tol: float = _param(0.02, ge=0.0, le=1.0)
+    box_tol: float = param(0.02, ge=0.0, le=1.0)
     """Tolerance (m) of the verification that each constraint point lies inside its box."""
-    limit_tol: float = _param(0.05, ge=0.0, le=10.0)
+    limit_tol: float = param(0.05, ge=0.0, le=10.0)
     """Tolerance of the verification of the dynamic limits, in the limits' units (m/s for the
     speed, m/s² for acceleration and thrust; the tilt as cos(tilt_max)·‖f‖ − f_z in m/s²)."""
-    continuity_tol: float = _param(1e-6, gt=0.0, le=1.0)
+    continuity_tol: float = param(1e-6, gt=0.0, le=1.0)
     """Relative tolerance of the C⁴ check at the joints and of the boundary states:
     |jump| ≤ continuity_tol · (1 + |value|) for position … snap."""
     strict_corridor: bool = False

@@ -19,8 +19,9 @@ import numpy as np
 
 from e2eplan.artifacts import DatasetSpec, Schema, open_artifact, register_schema, write_artifact, write_dataset
 from e2eplan.errors import ArtifactError
+from e2eplan.world.io import SPLITS
 
-SPLIT_CODES = {"train": 0, "val": 1, "test": 2}
+SPLIT_CODES = {name: code for code, name in enumerate(SPLITS)}
 """Split name → code stored in ``split`` columns (DESIGN §6: 0 train, 1 val, 2 test)."""
 
 TRAJ = "trajectories/"

@@ -2,32 +2,30 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-
-def _param(default, **checks):
-    return field(default=default, metadata=checks)
+from e2eplan.fields import param
 
 
 @dataclass
 class GenWorldsConfig:
     """Random worlds of vertical columns and upright rings (DESIGN §3)."""
 
-    count: int = _param(12, ge=1, le=100000)
+    count: int = param(12, ge=1, le=100000)
     """Number of worlds."""
-    seed: int = _param(0, ge=0)
+    seed: int = param(0, ge=0)
     """Master seed; world i uses the seed sequence (seed, i), whatever the worker count."""
-    width: float = _param(50.0, gt=0.0, le=10000.0)
+    width: float = param(50.0, gt=0.0, le=10000.0)
     """Extent W of the area along x (m)."""
-    length: float = _param(50.0, gt=0.0, le=10000.0)
+    length: float = param(50.0, gt=0.0, le=10000.0)
     """Extent L of the area along y (m)."""
-    ceiling: float = _param(6.0, gt=0.0, le=1000.0)
+    ceiling: float = param(6.0, gt=0.0, le=1000.0)
     """Height of the ceiling (m); the ground is z = 0."""
-    edge_band: float = _param(4.0, ge=0.0)
+    edge_band: float = param(4.0, ge=0.0)
     """Width (m) of the obstacle-free band along the four edges, for starts and goals."""
-    column_density: float = _param(0.025, ge=0.0, le=1.0)
+    column_density: float = param(0.025, ge=0.0, le=1.0)
     """Columns per square metre of the interior (inside the edge band)."""
-    ring_density: float = _param(0.006, ge=0.0, le=1.0)
+    ring_density: float = param(0.006, ge=0.0, le=1.0)
     """Rings per square metre of the interior."""
     column_radius: tuple[float, float] = (0.25, 0.6)
     """Range (min, max) of column radii (m), uniform."""
@@ -37,15 +35,15 @@ class GenWorldsConfig:
     """Range of the rings' major radius R (m)."""
     ring_tube_radius: tuple[float, float] = (0.08, 0.18)
     """Range of the rings' tube radius r (m)."""
-    ring_clearance: float = _param(0.3, ge=0.0)
+    ring_clearance: float = param(0.3, ge=0.0)
     """Least gap (m) between a ring's outer edge and the ground or ceiling."""
-    min_gap: float = _param(1.2, ge=0.0)
+    min_gap: float = param(1.2, ge=0.0)
     """Least free gap (m) between any two obstacles' footprints, so that a drone can pass."""
-    max_tries: int = _param(50, ge=1)
+    max_tries: int = param(50, ge=1)
     """Rejection-sampling tries per obstacle before it is dropped."""
-    val_fraction: float = _param(0.15, ge=0.0, le=1.0)
+    val_fraction: float = param(0.15, ge=0.0, le=1.0)
     """Share of worlds in the validation split."""
-    test_fraction: float = _param(0.15, ge=0.0, le=1.0)
+    test_fraction: float = param(0.15, ge=0.0, le=1.0)
     """Share of worlds in the test split (never used for training)."""
 
     def validate(self) -> None:

@@ -12,8 +12,6 @@ import numpy as np
 from e2eplan.geometry import World
 from e2eplan.world.config import GenWorldsConfig
 
-SPLITS = ("train", "val", "test")
-"""Split names; their index is the split code stored in the dataset (0 train, 1 val, 2 test)."""
 
 
 def world_seed(seed: int, index: int) -> np.random.SeedSequence:

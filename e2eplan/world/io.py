@@ -13,6 +13,7 @@ from e2eplan.errors import ArtifactError
 from e2eplan.geometry import World
 
 SPLITS = ("train", "val", "test")
+"""Split names; their index is the split code other artifacts store (0 train, 1 val, 2 test)."""
 
 
 def _validate(f: h5py.File) -> list[str]:
