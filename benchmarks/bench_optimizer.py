@@ -16,6 +16,8 @@ machine is often shared: compare figures from one run only.
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
 
 import numba
@@ -23,25 +25,15 @@ import numpy as np
 
 from e2eplan.opt import SolverOptions, kernels, plan_in_cubes, plan_in_cubes_batch, planner
 from e2eplan.opt.config import Limits
-from e2eplan.traj import minco, poly
+from e2eplan.traj import minco
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "opt"))
+from corridors import feasible_corridor  # noqa: E402
 
 
 def corridor(rng, n_pieces=4, lam=5):
-    """A known-feasible corridor around a slow reference trajectory (8 m horizon scale)."""
-    goal = np.array([rng.uniform(5.0, 9.0), rng.uniform(-3.0, 3.0), rng.uniform(-1.0, 1.0)])
-    head = np.zeros((3, 3))
-    head[1] = rng.normal(scale=0.7, size=3)
-    tail = np.zeros((3, 3))
-    tail[0] = goal
-    s = np.arange(1, n_pieces) / n_pieces
-    q = s[:, None] * goal + np.sin(np.pi * s)[:, None] * rng.normal(size=3) * [0.3, 1.0, 0.3]
-    T = np.full(n_pieces, np.linalg.norm(goal) / 1.5 / n_pieces)
-    pts = poly.sample_pieces(minco.coefficients(head, tail, q, T), T,
-                             poly.piece_fractions(lam)).reshape(-1, 3)
-    half = np.full(n_pieces * lam, 0.5)
-    centers = pts + rng.uniform(-0.2, 0.2, size=pts.shape)
-    centers[-1] = goal
-    return head, tail, centers, half
+    """A known-feasible corridor around a slow reference trajectory (the tests' generator)."""
+    return feasible_corridor(rng, n_pieces, lam)[:4]
 
 
 def eval_time_us(head, tail, centers, half, options, reps=20000):

@@ -280,7 +280,8 @@ def _print_info(info: dict) -> None:
 
 
 def _inspect_png(file: Path, info: dict, png: Path, world: str | None) -> None:
-    if info["schema"] == "e2eplan/worlds":
+    schema = info["schema"]
+    if schema == "e2eplan/worlds":
         from e2eplan.world.io import read_worlds
         from e2eplan.world.plot import save_world_png
 
@@ -289,47 +290,29 @@ def _inspect_png(file: Path, info: dict, png: Path, world: str | None) -> None:
         if rec is None:
             raise E2eplanError(f"{file}: no world named {world!r} (first: {records[0].name})")
         save_world_png(rec.world, png, title=f"{rec.name} ({rec.split})")
-        typer.echo(f"wrote {png}", err=True)
-        return
-    plotter = _png_plotters().get(info["schema"])
-    if plotter is None:
-        raise E2eplanError(f"{file}: no picture for schema {info['schema']}")
-    plotter(file, png)
+    elif schema == "e2eplan/primitives":
+        from e2eplan.primitives.plot import save_library_png
+
+        save_library_png(file, png)
+    elif schema == "e2eplan/experts":
+        from e2eplan.expert.plot import save_experts_png
+
+        save_experts_png(file, _worlds_input(file, info), png)
+    elif schema == "e2eplan/dataset":
+        from e2eplan.render.preview import save_depth_preview
+
+        save_depth_preview(file, _worlds_input(file, info), png)
+    else:
+        raise E2eplanError(f"{file}: no picture for schema {schema}")
     typer.echo(f"wrote {png}", err=True)
 
 
-def _png_plotters() -> dict:
-    """Schema → function(artifact path, png path) drawing it."""
-
-    def primitives(path: Path, out: Path) -> None:
-        from e2eplan.primitives.plot import save_library_png
-
-        save_library_png(path, out)
-
-    def dataset(path: Path, out: Path) -> None:
-        from e2eplan.render.preview import save_depth_preview
-
-        worlds = json.loads(_attr(path, "inputs")).get("worlds", {}).get("path")
-        if not worlds or not Path(worlds).exists():
-            raise E2eplanError(f"{path}: its worlds input {worlds!r} is not there; the preview needs it")
-        save_depth_preview(path, Path(worlds), out)
-
-    def experts(path: Path, out: Path) -> None:
-        from e2eplan.expert.plot import save_experts_png
-
-        worlds = json.loads(_attr(path, "inputs")).get("worlds", {}).get("path")
-        if not worlds or not Path(worlds).exists():
-            raise E2eplanError(f"{path}: its worlds input {worlds!r} is not there; the picture needs it")
-        save_experts_png(path, Path(worlds), out)
-
-    return {"e2eplan/primitives": primitives, "e2eplan/dataset": dataset, "e2eplan/experts": experts}
-
-
-def _attr(path: Path, name: str) -> str:
-    import h5py
-
-    with h5py.File(path, "r") as f:
-        return str(f.attrs.get(name, "{}"))
+def _worlds_input(file: Path, info: dict) -> Path:
+    """The worlds file an artifact was built from (its recorded input), which its picture needs."""
+    worlds = ((info.get("inputs") or {}).get("worlds") or {}).get("path")
+    if not worlds or not Path(worlds).exists():
+        raise E2eplanError(f"{file}: its worlds input {worlds!r} is not there; the picture needs it")
+    return Path(worlds)
 
 
 def _register_all_schemas() -> None:

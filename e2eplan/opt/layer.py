@@ -30,7 +30,7 @@ from torch import nn
 from e2eplan.opt.config import DEFAULT_RHO, Limits, SolverOptions
 from e2eplan.opt.errors import PlanInputError
 from e2eplan.opt.implicit import implicit_output, newton_polish, pd_shift
-from e2eplan.opt.objective_torch import cost_terms, cost_x, durations, join_x, split_x
+from e2eplan.opt.objective_torch import cost_terms, cost_x, durations, split_x
 from e2eplan.traj import minco_torch, timemap
 
 
@@ -241,35 +241,32 @@ class CubeTrajectoryLayer(nn.Module):
         live = self._objective(h64, t64, c64, s64)
         needs_grad = torch.is_grad_enabled() and any(a.requires_grad for a in (head, tail, centers, half))
 
-        if self.backward_mode is Backward.UNROLL and needs_grad:
+        unroll = self.backward_mode is Backward.UNROLL and needs_grad
+        if unroll:
             x_out, gnorm = self._unroll((h64, t64, c64, s64), x0)
-            with torch.no_grad():
-                J = detached(x_out.detach())
-            converged = finite_in & torch.isfinite(J) & (gnorm <= self.polish_tol * J.abs().clamp_min(1.0))
+            x_value = x_out.detach()
         else:
-            x_star, gnorm, H = newton_polish(
+            x_value, gnorm, H = newton_polish(
                 detached, x_solver, steps=self.polish_steps, damping=self.damping,
                 grad_tol=self.polish_target,
             )
-            with torch.no_grad():
-                J = detached(x_star)
-            converged = finite_in & torch.isfinite(J) & (gnorm <= self.polish_tol * J.abs().clamp_min(1.0))
-            if needs_grad and self.backward_mode is Backward.KKT:
-                from e2eplan.opt.kkt import kkt_output
+        with torch.no_grad():  # J at the returned solution, once: for the convergence test and info
+            terms = cost_terms(*split_x(x_value, self.pieces), h64, t64, c64, s64, self.limits, self.rho, self.options)
+            cost = sum(terms.values())
+        converged = finite_in & torch.isfinite(cost) & (gnorm <= self.polish_tol * cost.abs().clamp_min(1.0))
+        if not needs_grad:
+            x_out = x_value
+        elif self.backward_mode is Backward.KKT:
+            from e2eplan.opt.kkt import kkt_output
 
-                x_out, _, _ = kkt_output(
-                    x_star, h64, t64, c64, s64, self.limits, self.rho, self.options, self.lam,
-                    mask=converged, damping=self.damping,
-                )
-            elif needs_grad:
-                x_out = implicit_output(live, x_star, H, damping=self.damping, mask=converged)
-            else:
-                x_out = x_star
+            x_out, _, _ = kkt_output(
+                x_value, h64, t64, c64, s64, self.limits, self.rho, self.options, self.lam,
+                mask=converged, damping=self.damping,
+            )
+        elif not unroll:
+            x_out = implicit_output(live, x_value, H, damping=self.damping, mask=converged)
         q, tau = split_x(x_out, self.pieces)
         T = durations(tau, self.options)
-        with torch.no_grad():
-            terms = cost_terms(*split_x(x_out.detach(), self.pieces), h64, t64, c64, s64, self.limits, self.rho, self.options)
-            cost = sum(terms.values())
         info = LayerInfo(
             converged=converged,
             iterations=iterations,

@@ -79,6 +79,19 @@ def _inputs_of(path: str | os.PathLike, schema) -> dict:
             raise ArtifactError(f"{path}: root attribute 'inputs' is not valid JSON") from None
 
 
+def _require_built_from(path, schema, key: str, upstream, upstream_schema, verb: str) -> None:
+    """Refuse ``path`` unless its recorded input ``key`` has the content hash of ``upstream``."""
+    upstream_hash = _stored_hash(upstream, upstream_schema)
+    rec = _inputs_of(path, schema).get(key)
+    if not rec or "content_sha256" not in rec:
+        raise ArtifactError(f"{path}: records no {key} input; cannot tell whether it was {verb} from {upstream}")
+    if rec["content_sha256"] != upstream_hash:
+        raise ArtifactError(
+            f"{path}: {verb} from another {key} file ({rec.get('path', '?')}, content_sha256 "
+            f"{rec['content_sha256'][:12]}), not {upstream} ({upstream_hash[:12]})"
+        )
+
+
 def check_inputs(
     params: Params,
     worlds: str | os.PathLike,
@@ -93,24 +106,8 @@ def check_inputs(
     from e2eplan.expert.io import EXPERTS_SCHEMA
     from e2eplan.primitives.io import PRIMITIVES_SCHEMA
 
-    worlds_hash = _stored_hash(worlds, WORLDS_SCHEMA)
-    experts_hash = _stored_hash(experts, EXPERTS_SCHEMA)
-    rec = _inputs_of(experts, EXPERTS_SCHEMA).get("worlds")
-    if not rec or "content_sha256" not in rec:
-        raise ArtifactError(f"{experts}: records no worlds input; cannot tell whether it was recorded from {worlds}")
-    if rec["content_sha256"] != worlds_hash:
-        raise ArtifactError(
-            f"{experts}: recorded from another worlds file ({rec.get('path', '?')}, content_sha256 "
-            f"{rec['content_sha256'][:12]}), not {worlds} ({worlds_hash[:12]})"
-        )
-    rec = _inputs_of(primitives, PRIMITIVES_SCHEMA).get("experts")
-    if not rec or "content_sha256" not in rec:
-        raise ArtifactError(f"{primitives}: records no experts input; cannot tell whether it was built from {experts}")
-    if rec["content_sha256"] != experts_hash:
-        raise ArtifactError(
-            f"{primitives}: built from another experts file ({rec.get('path', '?')}, content_sha256 "
-            f"{rec['content_sha256'][:12]}), not {experts} ({experts_hash[:12]})"
-        )
+    _require_built_from(experts, EXPERTS_SCHEMA, "worlds", worlds, WORLDS_SCHEMA, "recorded")
+    _require_built_from(primitives, PRIMITIVES_SCHEMA, "experts", experts, EXPERTS_SCHEMA, "built")
     common = params.common
     nl = common.pieces * common.lam
     require_attr_match(experts, "Nλ (points per trajectory vs params pieces*lam)", nl, int(table.points.shape[1]))

@@ -7,8 +7,11 @@ from e2eplan.traj import minco, poly
 
 
 def feasible_corridor(seed, n_pieces=4, lam=5, half=0.5, boxes=False):
-    """→ head, tail (3, 3), centers (Nλ, 3), half (Nλ,) or (Nλ, 3), reference coeffs, T."""
-    rng = np.random.default_rng(seed)
+    """→ head, tail (3, 3), centers (Nλ, 3), half (Nλ,) or (Nλ, 3), reference coeffs, T.
+
+    ``seed`` is an int or a ``numpy.random.Generator`` (drawn from in place, for a sequence).
+    """
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     goal = np.array([rng.uniform(5.0, 9.0), rng.uniform(-3.0, 3.0), rng.uniform(-1.0, 1.0)])
     head = np.zeros((3, 3))
     head[1] = rng.normal(scale=0.7, size=3)
