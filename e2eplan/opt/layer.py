@@ -34,6 +34,11 @@ from e2eplan.opt.objective_torch import cost_terms, cost_x, durations, split_x
 from e2eplan.traj import minco_torch, timemap
 
 
+def _np(t: torch.Tensor) -> np.ndarray:
+    """A tensor as a contiguous float64 numpy array (detached, on the CPU)."""
+    return np.ascontiguousarray(t.detach().double().cpu().numpy())
+
+
 class Backward(str, Enum):
     """How gradients flow through the optimum."""
 
@@ -151,25 +156,31 @@ class CubeTrajectoryLayer(nn.Module):
         if head.shape != (B, 3, 3) or (tail is not None and tail.shape != (B, 3, 3)):
             raise PlanInputError("head and tail must be (B, 3, 3) rows p, v, a")
 
+    def _to_x(self, q: np.ndarray, T: np.ndarray, device) -> torch.Tensor:
+        """(q (B, N−1, 3), T (B, N)) numpy → x (B, 4N−3) float64 = [q, τ(T − floor)], finite."""
+        tau = timemap.T_to_tau(np.maximum(T - self.options.duration_floor, 1e-9))
+        x = torch.as_tensor(np.concatenate([q.reshape(q.shape[0], -1), tau], 1), dtype=torch.float64, device=device)
+        return torch.where(torch.isfinite(x), x, torch.zeros_like(x))
+
     def _solve(self, head, tail, centers, half) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Fast solve, no gradients → (x0 warm start, x (B, 4N−3) float64, iterations, status, max_violation)."""
-        from e2eplan.opt.planner import plan_in_cubes_batch, warm_start
+        """Fast solve, no gradients → (x (B, 4N−3) float64, iterations, status, max_violation)."""
+        from e2eplan.opt.planner import plan_in_cubes_batch
 
         use_torch = self.solver == "torch" or (self.solver == "auto" and centers.device.type != "cpu")
-        np_ = lambda t: np.ascontiguousarray(t.detach().double().cpu().numpy())  # noqa: E731
         res = plan_in_cubes_batch(
-            np_(head), np_(tail), np_(centers), np_(half), self.limits, rho=self.rho, options=self.options,
+            *(_np(a) for a in (head, tail, centers, half)), self.limits, rho=self.rho, options=self.options,
             pieces=self.pieces, backend="torch" if use_torch else "numba", device=centers.device if use_torch else None,
         )
-        tau = timemap.T_to_tau(np.maximum(res.T - self.options.duration_floor, 1e-9))
         dev = centers.device
-        x = torch.as_tensor(np.concatenate([res.q.reshape(res.q.shape[0], -1), tau], 1), dtype=torch.float64, device=dev)
-        x = torch.where(torch.isfinite(x), x, torch.zeros_like(x))
-        q0, T0 = warm_start(np_(head), np_(tail), np_(centers), self.pieces, self.options)
-        tau0 = timemap.T_to_tau(np.maximum(T0 - self.options.duration_floor, 1e-9))
-        x0 = torch.as_tensor(np.concatenate([q0.reshape(q0.shape[0], -1), tau0], 1), dtype=torch.float64, device=dev)
         as_t = lambda a, dt: torch.as_tensor(np.asarray(a), dtype=dt, device=dev)  # noqa: E731
-        return x0, x, as_t(res.iterations, torch.int64), as_t(res.status, torch.int64), as_t(res.max_violation, torch.float64)
+        return self._to_x(res.q, res.T, dev), as_t(res.iterations, torch.int64), as_t(res.status, torch.int64), as_t(res.max_violation, torch.float64)
+
+    def _warm_start(self, head, tail, centers) -> torch.Tensor:
+        """The solver's warm start (cube centres, durations from distance / speed) as x (B, 4N−3)."""
+        from e2eplan.opt.planner import warm_start
+
+        q0, T0 = warm_start(_np(head), _np(tail), _np(centers), self.pieces, self.options)
+        return self._to_x(q0, T0, centers.device)
 
     def _unroll(self, params: tuple[torch.Tensor, ...], x0: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Damped Newton from x0 with the whole graph kept; → (x, ‖∇J‖∞ at the last iterate).
@@ -236,14 +247,14 @@ class CubeTrajectoryLayer(nn.Module):
         ).all(0)
         clean = lambda a: torch.where(torch.isfinite(a), a, torch.zeros_like(a))  # noqa: E731
         h64, t64, c64, s64 = (clean(a) for a in (h64, t64, c64, s64))
-        x0, x_solver, iterations, status, viol = self._solve(h64, t64, c64, s64)
+        x_solver, iterations, status, viol = self._solve(h64, t64, c64, s64)
         detached = self._objective(h64.detach(), t64.detach(), c64.detach(), s64.detach())
         live = self._objective(h64, t64, c64, s64)
         needs_grad = torch.is_grad_enabled() and any(a.requires_grad for a in (head, tail, centers, half))
 
         unroll = self.backward_mode is Backward.UNROLL and needs_grad
         if unroll:
-            x_out, gnorm = self._unroll((h64, t64, c64, s64), x0)
+            x_out, gnorm = self._unroll((h64, t64, c64, s64), self._warm_start(h64, t64, c64))
             x_value = x_out.detach()
         else:
             x_value, gnorm, H = newton_polish(
