@@ -8,7 +8,14 @@ Every artifact carries these root attributes:
 - ``inputs`` (JSON: for each input artifact its path and ``content_sha256``);
 - ``content_sha256``: SHA-256 over every dataset (name, dtype, shape, bytes) and every
   non-provenance attribute, in sorted order — no wall-clock time, so the same inputs give the
-  same bytes.
+  same bytes;
+- ``object_sha256`` (JSON): one SHA-256 per dataset (with its attributes) and per group's
+  attributes (``"@"`` the root's, ``"name@"`` a group's), so a reader can verify exactly what it
+  uses and ``inspect`` can name what changed.
+
+Readers verify what they use (:func:`verify_objects`, or ``open_artifact(..., verify=True)``
+for the whole file: dataset shapes and dtypes, the schema's value checks, every object hash) and
+refuse a file whose bytes changed, naming the file and the dataset.
 
 Writers write to a hidden temporary file beside the target and rename it into place only when
 the ``with`` block finishes without an exception, so an interrupted stage never leaves a half
@@ -25,7 +32,7 @@ import contextlib
 import hashlib
 import json
 import os
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,7 +51,12 @@ PROVENANCE_ATTRS = (
     "config_sha256",
     "inputs",
     "content_sha256",
+    "object_sha256",
 )
+"""Root attributes that describe the artifact rather than its content (left out of the hashes)."""
+
+_HASH_BLOCK_BYTES = 64 << 20
+"""Datasets are hashed in blocks along axis 0 of about this size (the digest is the same)."""
 
 
 @dataclass(frozen=True)
@@ -105,33 +117,143 @@ def _attr_repr(value: Any) -> bytes:
     return arr.dtype.str.encode() + repr(arr.shape).encode() + np.ascontiguousarray(arr).tobytes()
 
 
-def content_sha256(f: h5py.File) -> str:
-    """SHA-256 over every dataset and every non-provenance attribute, in sorted order."""
+def _dataset_blocks(ds: h5py.Dataset, where: str = "") -> Iterator[np.ndarray]:
+    """A dataset's values in C order, in blocks along axis 0 (object dtype: one block)."""
+    try:
+        if ds.dtype.kind == "O" or ds.ndim == 0 or ds.shape[0] == 0:
+            yield np.asarray(ds[()])
+            return
+        row = max(1, int(np.prod(ds.shape[1:], dtype=np.int64)) * ds.dtype.itemsize)
+        step = max(1, _HASH_BLOCK_BYTES // row)
+        if ds.chunks is not None:
+            step = max(ds.chunks[0], step // ds.chunks[0] * ds.chunks[0])
+        for start in range(0, ds.shape[0], step):
+            yield ds[start : start + step]
+    except OSError as exc:  # a corrupted compressed chunk
+        raise ArtifactError(f"{where or ds.file.filename}: dataset {ds.name.lstrip('/')} is unreadable "
+                            f"({_h5_reason(exc)}); corrupt file?") from None
+
+
+def _update_with_values(hashes: list, dtype: np.dtype, shape: tuple, blocks: Iterable[np.ndarray]) -> None:
+    head = np.dtype(dtype).str.encode() + repr(tuple(shape)).encode()
+    for h in hashes:
+        h.update(head)
+    for block in blocks:
+        arr = np.asarray(block)
+        data = repr(arr.tolist()).encode() if arr.dtype.kind == "O" else np.ascontiguousarray(arr).tobytes()
+        for h in hashes:
+            h.update(data)
+
+
+def _attrs_bytes(obj: h5py.HLObject, skip: tuple[str, ...] = ()) -> bytes:
+    parts = []
+    for key in sorted(obj.attrs.keys()):
+        if key in skip:
+            continue
+        parts.append(b"@" + key.encode() + b"=" + _attr_repr(obj.attrs[key]))
+    return b"".join(parts)
+
+
+def array_sha256(data: np.ndarray, attrs: Mapping[str, Any] | None = None) -> str:
+    """The object hash of one dataset from its values in memory (as :func:`object_sha256` stores it)."""
     h = hashlib.sha256()
+    arr = np.asarray(data)
+    _update_with_values([h], arr.dtype, arr.shape, [arr])
+    for key in sorted(attrs or {}):
+        h.update(b"@" + key.encode() + b"=" + _attr_repr(attrs[key]))
+    return h.hexdigest()
 
-    def add_attrs(obj: h5py.HLObject, skip: tuple[str, ...] = ()) -> None:
-        for key in sorted(obj.attrs.keys()):
-            if key in skip:
-                continue
-            h.update(b"@" + key.encode() + b"=")
-            h.update(_attr_repr(obj.attrs[key]))
 
-    add_attrs(f, PROVENANCE_ATTRS)
+def _hashes(f: h5py.File, where: str = "") -> tuple[str, dict[str, str]]:
+    """(content_sha256, object hashes) in one pass over the file."""
+    whole = hashlib.sha256()
+    objects: dict[str, str] = {}
+    root = _attrs_bytes(f, PROVENANCE_ATTRS)
+    whole.update(root)
+    objects["@"] = hashlib.sha256(root).hexdigest()
     names: list[str] = []
     f.visit(names.append)
     for name in sorted(names):
         obj = f[name]
-        h.update(b"\0" + name.encode())
+        whole.update(b"\0" + name.encode())
+        attrs = _attrs_bytes(obj)
         if isinstance(obj, h5py.Dataset):
-            data = obj[()]
-            arr = np.asarray(data)
-            h.update(arr.dtype.str.encode() + repr(arr.shape).encode())
-            if arr.dtype.kind == "O":
-                h.update(repr(arr.tolist()).encode())
-            else:
-                h.update(np.ascontiguousarray(arr).tobytes())
-        add_attrs(obj)
-    return h.hexdigest()
+            one = hashlib.sha256()
+            _update_with_values([whole, one], obj.dtype, obj.shape, _dataset_blocks(obj, where))
+            one.update(attrs)
+            objects[name] = one.hexdigest()
+        else:
+            objects[name + "@"] = hashlib.sha256(attrs).hexdigest()
+        whole.update(attrs)
+    return whole.hexdigest(), objects
+
+
+def content_sha256(f: h5py.File) -> str:
+    """SHA-256 over every dataset and every non-provenance attribute, in sorted order."""
+    return _hashes(f)[0]
+
+
+def object_sha256(f: h5py.File) -> dict[str, str]:
+    """One SHA-256 per dataset (values, dtype, shape, attributes) and per group's attributes."""
+    return _hashes(f)[1]
+
+
+def _stored_objects(f: h5py.File) -> dict[str, str] | None:
+    raw = f.attrs.get("object_sha256")
+    if raw is None:
+        return None
+    try:
+        return dict(json.loads(raw))
+    except (TypeError, ValueError):
+        return {}
+
+
+def _describe_object(name: str) -> str:
+    if name == "@":
+        return "the root attributes"
+    if name.endswith("@"):
+        return f"the attributes of group {name[:-1]}"
+    return f"dataset {name}"
+
+
+def hash_problems(f: h5py.File, where: str = "") -> list[str]:
+    """What changed since the file was written: each dataset or attribute set whose hash differs."""
+    stored_content = f.attrs.get("content_sha256")
+    content, objects = _hashes(f, where)
+    problems: list[str] = []
+    stored = _stored_objects(f)
+    if stored:
+        for name in sorted(set(stored) | set(objects)):
+            if name not in objects:
+                problems.append(f"{_describe_object(name)} was removed (bytes changed since written)")
+            elif name not in stored:
+                problems.append(f"{_describe_object(name)} was added (bytes changed since written)")
+            elif stored[name] != objects[name]:
+                problems.append(f"{_describe_object(name)} changed since written (its SHA-256 differs)")
+    if stored_content != content:
+        problems.append(f"content_sha256 mismatch: stored {stored_content}, recomputed {content}")
+    return problems
+
+
+def verify_objects(f: h5py.File, path: str | os.PathLike, arrays: Mapping[str, np.ndarray]) -> None:
+    """Refuse (ArtifactError naming the file and the dataset) arrays read from ``f`` whose hash
+    differs from the one stored when the file was written. Files without ``object_sha256``
+    (written before it existed) are checked against ``content_sha256`` instead."""
+    stored = _stored_objects(f)
+    if stored is None:
+        problems = hash_problems(f, str(path))
+        if problems:
+            raise ArtifactError(f"{path}: {problems[0]}")
+        return
+    for name, data in arrays.items():
+        key = name.lstrip("/")
+        if key not in stored:
+            raise ArtifactError(f"{path}: dataset {key} has no stored hash; the file was changed since written")
+        if array_sha256(data, dict(f[key].attrs)) != stored[key]:
+            raise ArtifactError(f"{path}: dataset {key} changed since written (its SHA-256 differs); refusing it")
+    root = hashlib.sha256(_attrs_bytes(f, PROVENANCE_ATTRS)).hexdigest()
+    if stored.get("@") != root:
+        raise ArtifactError(f"{path}: the root attributes changed since written (their SHA-256 differs); refusing it")
 
 
 def config_json(config: Mapping[str, Any]) -> str:
@@ -154,6 +276,70 @@ def input_record(path: str | os.PathLike) -> dict[str, str]:
         return {"path": str(path), "content_sha256": str(f.attrs.get("content_sha256", ""))}
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True
+    return True
+
+
+def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
+    """Delete ``.<name>.tmp-<pid>`` files beside ``path`` left by processes that no longer run
+    (a stage killed with SIGKILL cannot clean up after itself); returns what was removed."""
+    path = Path(path)
+    removed = []
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        return removed
+    for tmp in parent.glob(f".{path.name}.tmp-*"):
+        suffix = tmp.name.rsplit("-", 1)[-1]
+        if suffix.isdigit() and int(suffix) != os.getpid() and not _pid_alive(int(suffix)):
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+                removed.append(tmp)
+    return removed
+
+
+def _h5_reason(exc: BaseException) -> str:
+    text = str(exc)
+    for marker in ("errno = ", "error message = "):
+        if marker in text:
+            return text.split(marker, 1)[1].split(",")[0].strip(" '")
+    return text.split("(")[0].strip() or type(exc).__name__
+
+
+def check_output(
+    path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = (), *, option: str = "--out"
+) -> Path:
+    """Refuse an output path before any work: an existing directory, one of the inputs, or a
+    place where no file can be created (ConfigError for the first two, exit 2; ArtifactError
+    otherwise). Creates missing parent directories, as the writer would."""
+    from e2eplan.errors import ConfigError
+
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"{option} {path}: is a directory; give a file name")
+    target = path.resolve()
+    for inp in inputs:
+        if inp is None:
+            continue
+        inp = Path(inp)
+        if inp.resolve() == target or (inp.exists() and path.exists() and os.path.samefile(inp, path)):
+            raise ConfigError(f"{option} {path}: is also an input; the stage would replace what it reads")
+    parent = path.parent if str(path.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        probe = parent / f".{path.name}.probe-{os.getpid()}"
+        probe.touch()
+        probe.unlink()
+    except OSError as exc:
+        raise ArtifactError(f"{option} {path}: cannot write there ({exc.strerror or exc})") from None
+    return path
+
+
 @contextlib.contextmanager
 def write_artifact(
     path: str | os.PathLike,
@@ -164,18 +350,26 @@ def write_artifact(
 ) -> Iterator[h5py.File]:
     """Open a new artifact for writing; it appears under ``path`` only if the block succeeds.
 
-    Yields an ``h5py.File`` on a temporary file beside ``path``. Use :func:`write_dataset` (or
-    ``track_times=False``) for datasets. On success the provenance attributes and the content
-    hash are stored and the file is renamed into place; on any exception it is deleted.
+    Yields an ``h5py.File`` on a temporary file beside ``path`` (``.<name>.tmp-<pid>``; those
+    of dead processes are removed first). Use :func:`write_dataset` (or ``track_times=False``)
+    for datasets. On success the provenance attributes and the hashes are stored and the file
+    is renamed into place; on any exception (SIGINT and SIGTERM included) it is deleted.
     """
     path = Path(path)
     if path.parent and not path.parent.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
+    if path.is_dir():
+        raise ArtifactError(f"{path}: is a directory; cannot write the artifact there")
+    remove_stale_temporaries(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     input_records = {k: input_record(v) for k, v in sorted((inputs or {}).items())}
     cfg = config_json(config)
     try:
-        with h5py.File(tmp, "w", libver=("earliest", "v110")) as f:
+        try:
+            f = h5py.File(tmp, "w", libver=("earliest", "v110"))
+        except OSError as exc:
+            raise ArtifactError(f"{path}: cannot write ({_h5_reason(exc)})") from None
+        with f:
             yield f
             f.attrs["schema"] = schema.name
             f.attrs["schema_version"] = np.int64(schema.version)
@@ -183,8 +377,13 @@ def write_artifact(
             f.attrs["config"] = cfg
             f.attrs["config_sha256"] = hashlib.sha256(cfg.encode()).hexdigest()
             f.attrs["inputs"] = json.dumps(input_records, sort_keys=True)
-            f.attrs["content_sha256"] = content_sha256(f)
-        os.replace(tmp, path)
+            content, objects = _hashes(f)
+            f.attrs["content_sha256"] = content
+            f.attrs["object_sha256"] = json.dumps(objects, sort_keys=True)
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise ArtifactError(f"{path}: cannot write ({exc.strerror or exc})") from None
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
@@ -206,32 +405,71 @@ def _open_h5(path: Path) -> h5py.File:
         raise ArtifactError(f"{path}: not a readable HDF5 file ({reason}); truncated or corrupt?") from None
 
 
-def open_artifact(path: str | os.PathLike, schema: Schema | str) -> h5py.File:
+def _int_attr(value: Any) -> int | None:
+    """An integer attribute (``schema_version``), or None when it is not an integer."""
+    if isinstance(value, (bool, np.bool_)):
+        return None
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)) and float(value).is_integer():
+        return int(value)
+    return None
+
+
+def open_artifact(path: str | os.PathLike, schema: Schema | str, *, verify: bool = False) -> h5py.File:
     """Open an artifact read-only after checking its schema name and version.
 
     Raises ``ArtifactError`` with one line naming the file, the expected and the found schema.
-    The caller closes the returned file (use it as a context manager).
+    ``verify=True`` also checks the whole file before returning it: the schema's dataset shapes
+    and dtypes, its value checks (NaN, indices out of range, ...) and every stored hash, and
+    refuses the first problem by name. The caller closes the returned file (use it as a
+    context manager).
     """
     if isinstance(schema, str):
         schema = _REGISTRY[schema]
     path = Path(path)
     f = _open_h5(path)
-    found = f.attrs.get("schema")
-    found_version = f.attrs.get("schema_version")
-    if found is None:
+    try:
+        found = f.attrs.get("schema")
+        found_version = f.attrs.get("schema_version")
+        if found is None:
+            raise ArtifactError(f"{path}: not an e2eplan artifact (no 'schema' attribute); expected {schema.name}")
+        if isinstance(found, bytes):
+            found = found.decode()
+        if found != schema.name:
+            raise ArtifactError(f"{path}: wrong schema: expected {schema.name}, found {found}")
+        if _int_attr(found_version) != schema.version:
+            raise ArtifactError(
+                f"{path}: unsupported {schema.name} version: expected {schema.version}, found "
+                f"{_int_attr(found_version) if _int_attr(found_version) is not None else repr(found_version)}"
+            )
+        if verify:
+            problems = artifact_problems(f, schema, str(path))
+            if problems:
+                more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""
+                raise ArtifactError(f"{path}: {problems[0]}{more}")
+    except BaseException:
         f.close()
-        raise ArtifactError(f"{path}: not an e2eplan artifact (no 'schema' attribute); expected {schema.name}")
-    if isinstance(found, bytes):
-        found = found.decode()
-    if found != schema.name:
-        f.close()
-        raise ArtifactError(f"{path}: wrong schema: expected {schema.name}, found {found}")
-    if found_version is None or int(found_version) != schema.version:
-        f.close()
-        raise ArtifactError(
-            f"{path}: unsupported {schema.name} version: expected {schema.version}, found {found_version}"
-        )
+        raise
     return f
+
+
+def artifact_problems(f: h5py.File, schema: Schema, where: str = "") -> list[str]:
+    """Everything wrong with an open artifact of ``schema``: dataset shapes and dtypes, the
+    schema's value checks, then the hashes (which name each dataset whose bytes changed)."""
+    problems = dataset_problems(f, schema)
+    if not problems and schema.validate is not None:
+        try:
+            problems += schema.validate(f)
+        except ArtifactError as exc:
+            problems.append(str(exc).split(": ", 1)[-1])
+        except (KeyError, TypeError, ValueError, OSError) as exc:
+            problems.append(f"malformed content ({type(exc).__name__}: {' '.join(str(exc).split())})")
+    try:
+        problems += hash_problems(f, where)
+    except ArtifactError as exc:
+        problems.append(str(exc).split(": ", 1)[-1])
+    return problems
 
 
 def artifact_config(f: h5py.File) -> dict[str, Any]:
@@ -239,7 +477,8 @@ def artifact_config(f: h5py.File) -> dict[str, Any]:
     return json.loads(f.attrs["config"])
 
 
-def _check_datasets(f: h5py.File, schema: Schema) -> list[str]:
+def dataset_problems(f: h5py.File, schema: Schema) -> list[str]:
+    """Missing datasets and wrong dtype kinds or shapes against the schema's dataset specs."""
     problems: list[str] = []
     dims: dict[str, tuple[int, str]] = {}
     for name, spec in schema.datasets.items():
@@ -266,17 +505,25 @@ def _check_datasets(f: h5py.File, schema: Schema) -> list[str]:
 
 
 def describe_file(path: str | os.PathLike) -> dict[str, Any]:
-    """Everything ``inspect --json`` prints: provenance, datasets, summary, validity, problems."""
+    """Everything ``inspect --json`` prints: provenance, datasets, summary, validity, problems.
+
+    Never raises for a readable HDF5 file: a wrong attribute type, a corrupted chunk or a
+    failing check becomes a problem in the list (``valid`` False).
+    """
     path = Path(path)
     with _open_h5(path) as f:
         problems: list[str] = []
         attrs = {k: f.attrs.get(k) for k in PROVENANCE_ATTRS}
         name = attrs["schema"]
         name = name.decode() if isinstance(name, bytes) else name
+        if name is not None and not isinstance(name, str):
+            problems.append(f"root attribute 'schema' is not a string: {name!r}")
+            name = str(name)
+        version = _int_attr(attrs["schema_version"])
         out: dict[str, Any] = {
             "path": str(path),
             "schema": name,
-            "schema_version": None if attrs["schema_version"] is None else int(attrs["schema_version"]),
+            "schema_version": version if version is not None or attrs["schema_version"] is None else str(attrs["schema_version"]),
             "e2eplan_version": attrs["e2eplan_version"],
         }
         for key in ("config", "inputs"):
@@ -302,18 +549,21 @@ def describe_file(path: str | os.PathLike) -> dict[str, Any]:
         elif schema is None:
             problems.insert(0, f"unknown schema {name}")
         else:
-            if out["schema_version"] != schema.version:
-                problems.append(f"schema version {out['schema_version']}, this e2eplan reads {schema.version}")
-            problems += _check_datasets(f, schema)
-            if not problems and schema.validate is not None:
-                problems += schema.validate(f)
+            if version is None:
+                problems.append(f"schema_version {attrs['schema_version']!r} is not an integer")
+            elif version != schema.version:
+                problems.append(f"schema version {version}, this e2eplan reads {schema.version}")
         if attrs["config"] is not None:
             cfg_hash = hashlib.sha256(str(attrs["config"]).encode()).hexdigest()
             if attrs["config_sha256"] != cfg_hash:
                 problems.append("config_sha256 does not match the stored config")
-        actual = content_sha256(f)
-        if attrs["content_sha256"] != actual:
-            problems.append(f"content_sha256 mismatch: stored {attrs['content_sha256']}, recomputed {actual}")
+        if schema is not None:
+            problems += artifact_problems(f, schema, str(path))
+        else:
+            try:
+                problems += hash_problems(f, str(path))
+            except ArtifactError as exc:
+                problems.append(str(exc).split(": ", 1)[-1])
         summary: dict[str, Any] = {}
         if schema is not None and schema.summarize is not None and not problems:
             try:

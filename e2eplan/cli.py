@@ -1,14 +1,25 @@
 """The ``e2eplan`` command line: one thin command per stage (DESIGN §12).
 
 Every error is one line on stderr: exit 2 for a usage error, 1 for anything else; a traceback
-only with ``--debug``. Each stage command resolves its configuration (preset < params file <
-``--set``) and calls the stage's ``main``.
+only with ``--debug``. SIGINT and SIGTERM stop a stage the same way (exit 130 or 143, one line,
+no artifact under the final name, the worker pool torn down). Each stage command resolves its
+configuration (preset < params file < ``--set``), checks its paths before any work and calls
+the stage's ``main``:
+
+- ``_params(preset, params, set_)``: the resolved configuration (range errors name the key, exit 2);
+- ``_input(path, "--worlds")``: refuse a missing input;
+- ``_output(out, inputs)``: refuse an ``--out`` that is a directory, one of the inputs or not
+  writable (and ``_output(png, [*inputs, out], option="--png")`` for a picture), before the work;
+- ``_picture(path, draw)``: draw a picture after the artifact; if that fails the artifact stays
+  (it is complete) and the error says so;
+- ``_done(path)``: the "wrote PATH" line.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import Annotated, Optional
@@ -22,6 +33,7 @@ except ImportError:  # pragma: no cover - older typer uses click itself
 _Exit = getattr(typer, "Exit", None) or getattr(_cx, "Exit")
 _Abort = getattr(typer, "Abort", None) or getattr(_cx, "Abort")
 
+from e2eplan import __version__
 from e2eplan.errors import ConfigError, E2eplanError
 
 app = typer.Typer(
@@ -74,6 +86,36 @@ def _done(path: Path) -> None:
     typer.echo(f"wrote {path}", err=True)
 
 
+def _output(path: Path, inputs=(), *, option: str = "--out") -> Path:
+    """An output path, checked before any work: not a directory, not one of ``inputs``, writable."""
+    from e2eplan.artifacts import check_output
+
+    return check_output(path, inputs, option=option)
+
+
+def _picture(artifact: Path, png: Path, draw) -> None:
+    """Draw ``png`` (``draw()``) after ``artifact`` was written; the artifact stays if drawing fails."""
+    try:
+        draw()
+    except Exception as exc:
+        raise E2eplanError(f"wrote {artifact}, but not the picture {png}: {_one_line(exc)}") from exc
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"e2eplan {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")
+    ] = False,
+) -> None:
+    """The root options (--version); the help shown is the app's."""
+
+
 # ----------------------------------------------------------------------------- stages
 
 
@@ -95,13 +137,19 @@ def gen_worlds(
     from e2eplan.world import stage
 
     p = _params(preset, params, set_)
+    _output(out)
+    if png is not None:
+        _output(png, [out], option="--png")
     path = stage.main(p, out, workers=workers, scheduler=scheduler, quiet=quiet)
     if png is not None:
         from e2eplan.world.io import read_worlds
         from e2eplan.world.plot import save_world_png
 
-        rec = read_worlds(path)[0]
-        save_world_png(rec.world, png, title=f"{rec.name} ({rec.split})")
+        def draw() -> None:
+            rec = read_worlds(path)[0]
+            save_world_png(rec.world, png, title=f"{rec.name} ({rec.split})")
+
+        _picture(path, png, draw)
     _done(path)
 
 
@@ -133,7 +181,8 @@ def record_experts(
     from e2eplan.expert import stage
 
     p = _params(preset, params, set_)
-    _done(stage.main(p, _input(worlds, "--worlds"), out, workers=workers, scheduler=scheduler, quiet=quiet))
+    _output(out, [_input(worlds, "--worlds")])
+    _done(stage.main(p, worlds, out, workers=workers, scheduler=scheduler, quiet=quiet))
 
 
 @app.command("build-primitives")
@@ -147,15 +196,20 @@ def build_primitives(
     debug: DebugOpt = False,
     quiet: QuietOpt = False,
 ) -> None:
-    """Cluster the train experts' constraint points (planning frame, end distance normalised) into K primitives."""
+    """Cluster the train experts' constraint points (planning frame, end distance normalised) into K primitives.
+
+    One in-process k-means (seconds at the default scale): no --workers or --scheduler."""
     from e2eplan.primitives import stage
 
     p = _params(preset, params, set_)
-    path = stage.main(p, _input(experts, "--experts"), out, quiet=quiet)
+    _output(out, [_input(experts, "--experts")])
+    if png is not None:
+        _output(png, [experts, out], option="--png")
+    path = stage.main(p, experts, out, quiet=quiet)
     if png is not None:
         from e2eplan.primitives.plot import save_library_png
 
-        save_library_png(path, png)
+        _picture(path, png, lambda: save_library_png(path, png))
     _done(path)
 
 
@@ -178,14 +232,15 @@ def render_dataset(
     from e2eplan.render import stage
 
     p = _params(preset, params, set_)
-    path = stage.main(
-        p, _input(worlds, "--worlds"), _input(experts, "--experts"), _input(primitives, "--primitives"), out,
-        workers=workers, scheduler=scheduler, quiet=quiet,
-    )
+    inputs = [_input(worlds, "--worlds"), _input(experts, "--experts"), _input(primitives, "--primitives")]
+    _output(out, inputs)
+    if png is not None:
+        _output(png, [*inputs, out], option="--png")
+    path = stage.main(p, worlds, experts, primitives, out, workers=workers, scheduler=scheduler, quiet=quiet)
     if png is not None:
         from e2eplan.render.preview import save_depth_preview
 
-        save_depth_preview(path, worlds, png)
+        _picture(path, png, lambda: save_depth_preview(path, worlds, png))
     _done(path)
 
 
@@ -199,20 +254,33 @@ def inspect_(
     png: Annotated[
         Optional[Path], typer.Option("--png", help="Write a picture: worlds (top view), experts (trajectories over the world), primitives (the library), dataset (depth images and the camera's view).")
     ] = None,
-    world: Annotated[Optional[str], typer.Option("--world", help="With --png on a worlds file: which world (default: the first).")] = None,
+    world: Annotated[
+        Optional[str],
+        typer.Option("--world", help="With --png on a worlds or experts file: which world, by index (0, 1, ...) or name (default: the first, or the one with most trajectories)."),
+    ] = None,
+    sample: Annotated[
+        Optional[int],
+        typer.Option("--sample", min=0, help="With a dataset file: draw sample N with its labels (the expert's constraint points and cubes projected into the depth image, beside top and side views); implies --png (default name: <file>.sample<N>.png)."),
+    ] = None,
     debug: DebugOpt = False,
 ) -> None:
     """Show an artifact's schema, provenance and summary, and validate it (exit 1 when invalid)."""
     from e2eplan.artifacts import describe_file
 
     _register_all_schemas()
+    if sample is not None and png is None:
+        png = file.with_name(f"{file.stem}.sample{sample}.png")
+    if png is not None:
+        _output(png, [file], option="--png")
     info = describe_file(file)
+    picture = _inspect_picture(file, info, world, sample) if png is not None else None  # refuse bad options before printing
     if as_json:
         typer.echo(json.dumps(info, indent=2, sort_keys=False, default=_json_default))
     else:
         _print_info(info)
-    if png is not None:
-        _inspect_png(file, info, png, world)
+    if picture is not None:
+        picture(png)
+        typer.echo(f"wrote {png}", err=True)
     if not info["valid"]:
         raise E2eplanError(f"{file}: invalid: {info['problems'][0]}" + (f" (+{len(info['problems']) - 1} more)" if len(info["problems"]) > 1 else ""))
 
@@ -279,32 +347,59 @@ def _print_info(info: dict) -> None:
     console.print("[green]valid[/green]" if info["valid"] else "[red]invalid[/red]: " + "; ".join(info["problems"]))
 
 
-def _inspect_png(file: Path, info: dict, png: Path, world: str | None) -> None:
+def _world_index(file: Path, names: list[str], world: str | None) -> int | None:
+    """``--world`` as an index into the sorted world names: a number or a name (None: not given)."""
+    if world is None:
+        return None
+    if world.strip().lstrip("-").isdigit():
+        i = int(world)
+        if not 0 <= i < len(names):
+            raise ConfigError(f"--world {world}: {file} has worlds 0..{len(names) - 1}")
+        return i
+    if world not in names:
+        shown = ", ".join(names[:4]) + (", ..." if len(names) > 4 else "")
+        raise ConfigError(f"--world {world!r}: no such world in {file} (names: {shown}; or give an index)")
+    return names.index(world)
+
+
+def _inspect_picture(file: Path, info: dict, world: str | None, sample: int | None):
+    """Check the picture options against the artifact; return ``draw(png)`` (raises before any output)."""
     schema = info["schema"]
+    if sample is not None and schema != "e2eplan/dataset":
+        raise ConfigError(f"--sample: {file} is {schema}, not a dataset")
+    if world is not None and schema not in ("e2eplan/worlds", "e2eplan/experts"):
+        raise ConfigError(f"--world: {file} is {schema}; --world applies to worlds and experts files")
+    if not info["valid"]:
+        raise E2eplanError(f"{file}: invalid, no picture: {info['problems'][0]}")
     if schema == "e2eplan/worlds":
         from e2eplan.world.io import read_worlds
         from e2eplan.world.plot import save_world_png
 
         records = read_worlds(file)
-        rec = records[0] if world is None else next((r for r in records if r.name == world), None)
-        if rec is None:
-            raise E2eplanError(f"{file}: no world named {world!r} (first: {records[0].name})")
-        save_world_png(rec.world, png, title=f"{rec.name} ({rec.split})")
-    elif schema == "e2eplan/primitives":
+        rec = records[_world_index(file, [r.name for r in records], world) or 0]
+        return lambda png: save_world_png(rec.world, png, title=f"{rec.name} ({rec.split})")
+    if schema == "e2eplan/primitives":
         from e2eplan.primitives.plot import save_library_png
 
-        save_library_png(file, png)
-    elif schema == "e2eplan/experts":
+        return lambda png: save_library_png(file, png)
+    if schema == "e2eplan/experts":
         from e2eplan.expert.plot import save_experts_png
+        from e2eplan.world.io import read_worlds
 
-        save_experts_png(file, _worlds_input(file, info), png)
-    elif schema == "e2eplan/dataset":
-        from e2eplan.render.preview import save_depth_preview
+        worlds = _worlds_input(file, info)
+        index = _world_index(worlds, [r.name for r in read_worlds(worlds)], world)
+        return lambda png: save_experts_png(file, worlds, png, world=index)
+    if schema == "e2eplan/dataset":
+        from e2eplan.render.preview import save_depth_preview, save_sample_png
 
-        save_depth_preview(file, _worlds_input(file, info), png)
-    else:
-        raise E2eplanError(f"{file}: no picture for schema {schema}")
-    typer.echo(f"wrote {png}", err=True)
+        worlds = _worlds_input(file, info)
+        if sample is None:
+            return lambda png: save_depth_preview(file, worlds, png)
+        samples = int(info["summary"]["samples"])
+        if sample >= samples:
+            raise ConfigError(f"--sample {sample}: {file} has samples 0..{samples - 1}")
+        return lambda png: save_sample_png(file, worlds, png, sample)
+    raise E2eplanError(f"{file}: no picture for schema {schema}")
 
 
 def _worlds_input(file: Path, info: dict) -> Path:
@@ -336,17 +431,59 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
+class Stopped(BaseException):
+    """Raised in the main thread by SIGINT or SIGTERM (not a KeyboardInterrupt, which click
+    would turn into an anonymous abort): unwinds the stage, its writers and its pool."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_stopped(signum: int, frame) -> None:
+    raise Stopped(signum)
+
+
+def _stop_message(signum: int) -> str:
+    name = {int(signal.SIGINT): "interrupted", int(signal.SIGTERM): "terminated"}.get(int(signum), f"stopped by signal {signum}")
+    return f"e2eplan: {name}; no artifact was written under the final name"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: run the app, turn every error into one line and an exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("E2EPLAN_DEBUG") == "1"
     command = typer.main.get_command(app)
+    if not argv:  # no command: the help, and success (not a usage error)
+        with typer.Context(command, info_name="e2eplan", help_option_names=["-h", "--help"]) as ctx:
+            typer.echo(command.get_help(ctx))
+        return 0
+    previous = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, _raise_stopped)
+    except ValueError:  # not the main thread: leave the handlers alone
+        previous = {}
+    try:
+        return _dispatch(command, argv, debug)
+    except Stopped as exc:
+        typer.echo(_stop_message(exc.signum), err=True)
+        return 128 + int(exc.signum)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _dispatch(command, argv: list[str], debug: bool) -> int:
     try:
         result = command.main(args=argv, prog_name="e2eplan", standalone_mode=False)
         return int(result or 0)
     except _Exit as exc:
         return int(exc.exit_code)
-    except _Abort:
+    except _Abort as exc:
+        if isinstance(exc.__cause__, KeyboardInterrupt):
+            typer.echo(_stop_message(signal.SIGINT), err=True)
+            return 130
         typer.echo("e2eplan: aborted", err=True)
         return 1
     except _cx.UsageError as exc:
@@ -367,7 +504,7 @@ def main(argv: list[str] | None = None) -> int:
         typer.echo(f"e2eplan: error: {_one_line(exc)}", err=True)
         return 1
     except KeyboardInterrupt:
-        typer.echo("e2eplan: interrupted; no artifact was written under the final name", err=True)
+        typer.echo(_stop_message(signal.SIGINT), err=True)
         return 130
     except Exception as exc:  # a bug or an unforeseen input: still one line unless --debug
         if debug:

@@ -31,8 +31,11 @@ import yaml
 from e2eplan.errors import ConfigError
 from e2eplan.fields import param
 
-PRESETS_DIR = Path(__file__).resolve().parent.parent / "pipelines"
-"""Where the named presets (``tiny``, ``default``, ``paper``) live."""
+PRESETS_DIR = Path(__file__).resolve().parent / "presets"
+"""Where the named presets (``tiny``, ``default``, ``paper``) live: ``e2eplan/presets``, in the
+source tree a link to ``pipelines/`` (the one copy, edited there), in a wheel the files themselves."""
+if not PRESETS_DIR.is_dir():  # a checkout whose file system dropped the link
+    PRESETS_DIR = Path(__file__).resolve().parent.parent / "pipelines"
 
 
 # --------------------------------------------------------------------------- the sections
@@ -63,6 +66,17 @@ class CommonConfig:
     """Planning horizon D (m): distance of the local goal; primitives are normalised to it."""
     camera: Camera = field(default_factory=Camera)
     """The depth camera of the robot."""
+
+    def validate(self) -> None:
+        """Ranges of the dynamic limits (``Limits`` itself carries none), each named by its key."""
+        lim = self.limits
+        for name in ("v_max", "a_max", "thrust_max"):
+            if not getattr(lim, name) > 0:
+                raise ConfigError(f"common.limits.{name}: must be > 0, got {getattr(lim, name)!r}")
+        if not 0 <= lim.thrust_min < lim.thrust_max:
+            raise ConfigError(f"common.limits.thrust_min: must satisfy 0 <= thrust_min < thrust_max = {lim.thrust_max!r}, got {lim.thrust_min!r}")
+        if not 0 < lim.tilt_max_deg < 90:
+            raise ConfigError(f"common.limits.tilt_max_deg: must be in (0, 90), got {lim.tilt_max_deg!r}")
 
 
 @dataclass
@@ -234,7 +248,9 @@ def build(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     if callable(validate):
         try:
             validate()
-        except (ValueError, ConfigError) as exc:
+        except ConfigError:  # names its key already
+            raise
+        except ValueError as exc:
             raise ConfigError(f"{prefix.rstrip('.') or cls.__name__}: {exc}") from None
     return obj
 

@@ -4,16 +4,28 @@ Shards run in a local ``spawn`` process pool (no PyBullet, Open3D or HDF5 state 
 forked), or on a Dask cluster when ``scheduler`` names one. Results come back in shard order,
 so the artifact does not depend on how the work was split. ``fn`` must be a module-level
 function (picklable) and each shard's result must depend on the shard alone.
+
+Workers die with their parent: each one asks the kernel for SIGKILL when its parent exits
+(Linux ``PR_SET_PDEATHSIG``) and also watches its parent's pid, so a parent killed with SIGKILL
+leaves no worker computing or blocked on a pipe. Workers ignore SIGINT (a Ctrl-C reaches the
+whole process group; the parent alone handles it); when the parent stops on an exception,
+SIGINT or SIGTERM, it cancels what is queued and terminates the running workers rather than
+waiting for them.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import signal
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
 
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from e2eplan.errors import E2eplanError
 
@@ -22,11 +34,12 @@ R = TypeVar("R")
 
 
 def progress_bar(unit: str, *, disable: bool = False) -> Progress:
-    """A rich progress bar showing done/total, the rate in ``unit``/s and the time left."""
+    """A rich progress bar: shards done/total (so labelled), ``unit`` produced so far and their
+    rate in ``unit``/s, the time spent and left."""
     return Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
-        MofNCompleteColumn(),
+        TextColumn("{task.completed}/{task.total} shards"),
         TextColumn("{task.fields[rate]}"),
         TimeElapsedColumn(),
         TimeRemainingColumn(),
@@ -55,8 +68,6 @@ def run_shards(
     if workers < 1:
         raise E2eplanError(f"--workers must be >= 1, got {workers}")
     results: list[Any] = [None] * len(shards)
-    import time
-
     t0 = time.perf_counter()
     produced = 0
     with progress_bar(unit, disable=quiet) as bar:
@@ -67,7 +78,7 @@ def run_shards(
             results[i] = result
             produced += count(result) if count is not None else 1
             rate = produced / max(time.perf_counter() - t0, 1e-9)
-            bar.update(task, advance=1, rate=f"{rate:,.1f} {unit}/s")
+            bar.update(task, advance=1, rate=f"{produced:,} {unit}, {rate:,.1f} {unit}/s")
 
         if scheduler:
             _run_dask(fn, shards, scheduler, done)
@@ -75,14 +86,61 @@ def run_shards(
             for i, shard in enumerate(shards):
                 done(i, fn(shard))
         else:
-            ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=min(workers, len(shards)), mp_context=ctx) as pool:
-                futures = {pool.submit(fn, shard): i for i, shard in enumerate(shards)}
-                from concurrent.futures import as_completed
-
-                for fut in as_completed(futures):
-                    done(futures[fut], fut.result())
+            _run_pool(fn, shards, min(workers, len(shards)), done)
     return results
+
+
+def _worker_init(parent_pid: int) -> None:
+    """Pool initializer: die with the parent, leave SIGINT to the parent."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            PR_SET_PDEATHSIG = 1
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):  # pragma: no cover - no libc prctl
+            pass
+    if os.getppid() != parent_pid:  # the parent died before the line above
+        os._exit(1)
+
+    def watch() -> None:  # the portable fallback: poll the parent's pid
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="e2eplan-parent-watch", daemon=True).start()
+
+
+def _terminate_workers(pool: ProcessPoolExecutor) -> None:
+    """Stop a pool now: cancel queued shards, terminate running workers, reap them."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        if proc.is_alive():
+            proc.terminate()
+    deadline = time.monotonic() + 2.0
+    for proc in processes:
+        proc.join(max(0.0, deadline - time.monotonic()))
+        if proc.is_alive():
+            proc.kill()
+            proc.join(1.0)
+
+
+def _run_pool(fn: Callable, shards: Sequence, workers: int, done: Callable[[int, Any], None]) -> None:
+    from concurrent.futures import as_completed
+
+    ctx = mp.get_context("spawn")
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),))
+    try:
+        futures = {pool.submit(fn, shard): i for i, shard in enumerate(shards)}
+        for fut in as_completed(futures):
+            done(futures[fut], fut.result())
+    except BaseException:
+        _terminate_workers(pool)
+        raise
+    pool.shutdown(wait=True)
 
 
 def _run_dask(fn: Callable, shards: Iterable, address: str, done: Callable[[int, Any], None]) -> None:

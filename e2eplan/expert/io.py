@@ -115,8 +115,20 @@ def _validate(f: h5py.File) -> list[str]:
         problems.append("trajectories/durations has non-positive durations")
     if g["box_half"].shape[0] and np.any(g["box_half"][()] < 0):
         problems.append("trajectories/box_half has negative half extents")
+    M = g["durations"].shape[0]
+    if M and np.any(g["world"][()] < 0):
+        problems.append("trajectories/world has negative world indices")
+    if M and not np.all(np.isin(g["split"][()], tuple(SPLIT_CODES.values()))):
+        problems.append(f"trajectories/split has codes other than {sorted(SPLIT_CODES.values())}")
+    for attr in ("pieces", "lam", "horizon"):
+        if attr not in f.attrs:
+            problems.append(f"missing root attribute '{attr}'")
     if "summary" not in f:
         problems.append("missing group /summary")
+    else:
+        for attr in ("attempted", "recorded", "failures", "episodes", "episodes_reached"):
+            if attr not in f["summary"].attrs:
+                problems.append(f"/summary: missing attribute '{attr}'")
     return problems
 
 
@@ -168,8 +180,11 @@ def write_experts(
 
 
 def read_experts(path: str | os.PathLike) -> tuple[ExpertTable, dict[str, Any]]:
-    """All rows and the root attributes (limits decoded from JSON) of an experts artifact."""
-    with open_artifact(path, EXPERTS_SCHEMA) as f:
+    """All rows and the root attributes (limits decoded from JSON) of an experts artifact.
+
+    The whole file is verified first (dataset shapes and dtypes, finite values, positive
+    durations, codes in range, stored hashes): a changed or malformed file is refused by name."""
+    with open_artifact(path, EXPERTS_SCHEMA, verify=True) as f:
         if "trajectories" not in f:
             raise ArtifactError(f"{path}: missing group /trajectories")
         g = f["trajectories"]

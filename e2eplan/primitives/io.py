@@ -57,6 +57,16 @@ def _validate(f: h5py.File) -> list[str]:
         problems.append(f"assignment has labels outside [0, {k})")
     elif not np.array_equal(np.bincount(assignment[split == 0], minlength=k), counts):
         problems.append("counts do not match the train rows' assignment")
+    distance = f["distance"][()]
+    if distance.size and not (np.all(np.isfinite(distance)) and np.all(distance >= 0)):
+        problems.append("distance has non-finite or negative values")
+    if assignment.shape != split.shape:
+        problems.append(f"assignment has {assignment.shape[0]} rows, split has {split.shape[0]}")
+    elif split.size and not np.all(np.isin(split, (0, 1, 2))):
+        problems.append("split has codes other than 0, 1, 2")
+    for name in ("horizon", "inertia", "min_end_distance", "mean_rms_distance", "mean_rms_distance_all"):
+        if not np.isfinite(float(f.attrs[name])):
+            problems.append(f"root attribute '{name}' is not finite")
     if np.any(np.diff(counts) > 0):
         problems.append("primitives are not sorted by count (descending)")
     if int(counts.sum()) != int(f.attrs["train_trajectories"]):
@@ -142,8 +152,9 @@ class PrimitiveLibrary:
 
 
 def read_primitives(path: str | os.PathLike) -> PrimitiveLibrary:
-    """Read a primitives artifact (schema and version checked; one-line ArtifactError otherwise)."""
-    with open_artifact(path, PRIMITIVES_SCHEMA) as f:
+    """Read a primitives artifact (schema, version, values and stored hashes verified; one-line
+    ArtifactError otherwise)."""
+    with open_artifact(path, PRIMITIVES_SCHEMA, verify=True) as f:
         missing = [name for name in DATASETS if name not in f]
         if missing:
             raise ArtifactError(f"{path}: missing dataset {missing[0]}")

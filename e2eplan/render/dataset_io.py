@@ -32,7 +32,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from e2eplan.artifacts import DatasetSpec, Schema, open_artifact, register_schema
+from e2eplan.artifacts import DatasetSpec, Schema, dataset_problems, open_artifact, register_schema, verify_objects
 from e2eplan.errors import ArtifactError
 from e2eplan.render.camera import MAX_DEPTH_MM, Camera, camera_from_attrs
 
@@ -59,7 +59,8 @@ DATASETS = {
     "label_box_half": DatasetSpec("f", ("S", "NL")),
 }
 
-_SUMMARY_IMAGES = 512
+_SUMMARY_BLOCK = 1024
+"""Images read at a time by the summary (it covers every image)."""
 
 
 def depth_to_mm(depth_m: np.ndarray, camera: Camera) -> np.ndarray:
@@ -109,6 +110,10 @@ def _validate(f: h5py.File) -> list[str]:
     split = f["split"][()]
     if split.size and not np.all(np.isin(split, (0, 1, 2))):
         problems.append("split has codes other than 0, 1, 2")
+    for name in ("world", "expert"):
+        idx = f[name][()]
+        if idx.size and idx.min() < 0:
+            problems.append(f"{name} has negative indices")
     lab = f["label_primitive"][()]
     k = int(f.attrs["k"])
     if lab.size and (lab.min() < 0 or lab.max() >= k):
@@ -123,7 +128,13 @@ def _summarize(f: h5py.File) -> dict[str, Any]:
     S = int(depth.shape[0])
     split = f["split"][()]
     far_mm = int(round(float(f.attrs["far"]) / DEPTH_SCALE))
-    sample = depth[: min(S, _SUMMARY_IMAGES)]
+    total = returns_far = 0
+    depth_sum = 0.0
+    for s in range(0, S, _SUMMARY_BLOCK):  # every image, a block at a time
+        block = depth[s : s + _SUMMARY_BLOCK]
+        depth_sum += float(block.sum(dtype=np.float64))
+        returns_far += int(np.count_nonzero(block >= far_mm))
+        total += block.size
     storage = int(depth.id.get_storage_size())
     return {
         "samples": S,
@@ -135,9 +146,8 @@ def _summarize(f: h5py.File) -> dict[str, Any]:
         "k": int(f.attrs["k"]),
         "n_points": int(f.attrs["n_points"]),
         "depth_bytes_per_image": storage / S if S else 0.0,
-        "mean_depth_m": float(depth_to_metres(sample).mean()) if sample.size else None,
-        "no_return_fraction": float(np.mean(sample >= far_mm)) if sample.size else None,
-        "summary_images": int(sample.shape[0]),
+        "mean_depth_m": depth_sum * float(depth.attrs.get("depth_scale", DEPTH_SCALE)) / total if total else None,
+        "no_return_fraction": returns_far / total if total else None,
     }
 
 
@@ -195,12 +205,17 @@ class DepthDataset:
 
 
 def open_dataset(path: str | os.PathLike) -> h5py.File:
-    """Open a dataset file read-only after checking its schema (caller closes; lazy access)."""
+    """Open a dataset file read-only after checking its schema, every dataset's shape and dtype
+    and the camera attributes (caller closes; lazy access: values are verified by :func:`read_dataset`)."""
     f = open_artifact(path, DATASET_SCHEMA)
     missing = [name for name in DATASETS if name not in f] + [a for a in CAMERA_ATTRS if a not in f.attrs]
     if missing:
         f.close()
         raise ArtifactError(f"{path}: missing {missing[0]}")
+    problems = dataset_problems(f, DATASET_SCHEMA)
+    if problems:
+        f.close()
+        raise ArtifactError(f"{path}: {problems[0]}")
     return f
 
 
@@ -212,16 +227,29 @@ def dataset_camera(f: h5py.File) -> Camera:
 def read_dataset(
     path: str | os.PathLike, *, depth: bool = True, rows: np.ndarray | slice | None = None
 ) -> DepthDataset:
-    """Read a dataset file (all samples, or ``rows``: a slice or increasing indices); ``depth=False`` skips images."""
+    """Read a dataset file (all samples, or ``rows``: a slice or increasing indices); ``depth=False`` skips images.
+
+    Every dataset read whole is verified against the hash stored when the file was written (the
+    labels and poses always are; the images when all are read), and the labels must be finite:
+    a changed file is refused by name (ArtifactError)."""
     index = slice(None) if rows is None else rows
     with open_dataset(path) as f:
         arrays: dict[str, Any] = {}
+        whole: dict[str, np.ndarray] = {}
         for fl in fields(DepthDataset):
             if fl.name in DATASETS:
-                if fl.name == "depth" and not depth:
-                    arrays[fl.name] = None
-                else:
-                    arrays[fl.name] = f[fl.name][index]
+                if fl.name == "depth" and not (depth and rows is None):
+                    arrays[fl.name] = f["depth"][index] if depth else None
+                    continue
+                try:
+                    whole[fl.name] = f[fl.name][()]
+                except OSError:
+                    raise ArtifactError(f"{path}: dataset {fl.name} is unreadable; corrupt file?") from None
+                arrays[fl.name] = whole[fl.name] if rows is None else whole[fl.name][index]
+        verify_objects(f, path, whole)
+        bad = [n for n, a in whole.items() if a.dtype.kind == "f" and not np.all(np.isfinite(a))]
+        if bad:
+            raise ArtifactError(f"{path}: dataset {bad[0]} has non-finite values")
         return DepthDataset(
             **arrays, camera=dataset_camera(f), depth_scale=float(f["depth"].attrs.get("depth_scale", DEPTH_SCALE))
         )

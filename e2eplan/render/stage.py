@@ -204,7 +204,8 @@ def plan_tasks(rows: np.ndarray, world: np.ndarray, max_images: int) -> list[tup
 
 
 def _count_worlds(path: str | os.PathLike) -> int:
-    with open_artifact(path, WORLDS_SCHEMA) as f:
+    """Number of worlds of a worlds file, verified whole first (the workers then read it unverified)."""
+    with open_artifact(path, WORLDS_SCHEMA, verify=True) as f:
         if "worlds" not in f:
             raise ArtifactError(f"{path}: missing group /worlds")
         return len(f["worlds"])

@@ -85,8 +85,10 @@ def write_world(group: h5py.Group, name: str, world: World, *, seed: int, split:
 
 
 def read_worlds(path: str | os.PathLike) -> list[WorldRecord]:
-    """Every world of a worlds file, in sorted-name order (the index other artifacts use)."""
-    with open_artifact(path, WORLDS_SCHEMA) as f:
+    """Every world of a worlds file, in sorted-name order (the index other artifacts use).
+
+    The whole file is verified first (values and stored hashes): a changed file is refused by name."""
+    with open_artifact(path, WORLDS_SCHEMA, verify=True) as f:
         if "worlds" not in f:
             raise ArtifactError(f"{path}: missing group /worlds")
         out = []
