@@ -19,6 +19,8 @@ def save_experts_png(experts_path: str | os.PathLike, worlds_path: str | os.Path
 
     Each episode gets a colour; the part of each replanned trajectory flown before the next
     replan (the replanning interval) is solid, the rest dashed; the Nλ constraint points are dots.
+    Each episode's start is a circle, its goal (the local goal of its last replan, which is the
+    episode's goal when it was reached) a star.
     """
     import matplotlib
 
@@ -45,8 +47,17 @@ def save_experts_png(experts_path: str | os.PathLike, worlds_path: str | os.Path
             ax.plot(pts[flown, 0], pts[flown, 1], "-", color=colour, lw=1.6, zorder=4)
             ax.plot(pts[~flown, 0], pts[~flown, 1], "--", color=colour, lw=0.6, alpha=0.6, zorder=4)
             ax.plot(table.points[r, :, 0], table.points[r, :, 1], ".", color=colour, ms=1.5, zorder=4)
+        mine = rows[table.episode[rows] == ep]
+        first, last = mine[np.argmin(table.step[mine])], mine[np.argmax(table.step[mine])]
+        start, goal = table.start_state[first, 0], table.goal[last]
+        ax.plot([start[0]], [start[1]], "o", mfc="white", mec=colour, mew=1.6, ms=7, zorder=6,
+                label="start" if k == 0 else None)
+        ax.plot([goal[0]], [goal[1]], "*", color=colour, mec="black", mew=0.5, ms=11, zorder=6,
+                label="goal (last replan's local goal)" if k == 0 else None)
     ax.set_title(f"{rec.name} ({rec.split}): {len(rows)} expert trajectories, "
                  f"{len(np.unique(table.episode[rows]))} episodes\nsolid: flown before the next replan; dashed: the rest")
+    if len(rows):
+        ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
     fig.tight_layout()
     fig.savefig(png)
     plt.close(fig)
