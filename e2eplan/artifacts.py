@@ -458,17 +458,23 @@ def artifact_problems(f: h5py.File, schema: Schema, where: str = "") -> list[str
     """Everything wrong with an open artifact of ``schema``: dataset shapes and dtypes, the
     schema's value checks, then the hashes (which name each dataset whose bytes changed)."""
     problems = dataset_problems(f, schema)
+    unreadable: OSError | None = None
     if not problems and schema.validate is not None:
         try:
             problems += schema.validate(f)
         except ArtifactError as exc:
             problems.append(str(exc).split(": ", 1)[-1])
-        except (KeyError, TypeError, ValueError, OSError) as exc:
+        except OSError as exc:  # a corrupted chunk: the hash pass below names the dataset
+            unreadable = exc
+        except (KeyError, TypeError, ValueError) as exc:
             problems.append(f"malformed content ({type(exc).__name__}: {' '.join(str(exc).split())})")
     try:
         problems += hash_problems(f, where)
     except ArtifactError as exc:
-        problems.append(str(exc).split(": ", 1)[-1])
+        problems.insert(0, str(exc).split(": ", 1)[-1])
+    else:
+        if unreadable is not None:
+            problems.insert(0, f"unreadable data ({_h5_reason(unreadable)}); corrupt file?")
     return problems
 
 

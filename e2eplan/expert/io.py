@@ -101,7 +101,9 @@ _DTYPES = {"world": np.int32, "split": np.int8, "episode": np.int32, "step": np.
 
 
 def _validate(f: h5py.File) -> list[str]:
-    problems = []
+    problems = [f"missing root attribute '{a}'" for a in ("pieces", "lam", "horizon") if a not in f.attrs]
+    if problems:
+        return problems
     g = f["trajectories"]
     n, nl = int(f.attrs.get("pieces", -1)), int(f.attrs.get("pieces", -1)) * int(f.attrs.get("lam", -1))
     if g["coeffs"].shape[1] != n:
@@ -120,9 +122,6 @@ def _validate(f: h5py.File) -> list[str]:
         problems.append("trajectories/world has negative world indices")
     if M and not np.all(np.isin(g["split"][()], tuple(SPLIT_CODES.values()))):
         problems.append(f"trajectories/split has codes other than {sorted(SPLIT_CODES.values())}")
-    for attr in ("pieces", "lam", "horizon"):
-        if attr not in f.attrs:
-            problems.append(f"missing root attribute '{attr}'")
     if "summary" not in f:
         problems.append("missing group /summary")
     else:

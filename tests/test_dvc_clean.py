@@ -1,0 +1,74 @@
+"""Running the code (tests, benchmarks, examples) never makes a DVC stage look changed.
+
+Numba's on-disk cache and Python's bytecode land in ``e2eplan/*/__pycache__``; the stages depend
+on those source directories. A DVC project with this repository's ``.dvcignore`` and the real
+stages' source dependencies (their commands replaced by a cheap one) must stay clean after the
+code paths that compile have run and after new cache files appeared.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+ENV = {**os.environ, "DVC_NO_ANALYTICS": "1", "PYTHONPATH": str(ROOT)}
+ENV.pop("NUMBA_CACHE_DIR", None)
+
+COMPILE = """
+import numpy as np
+from e2eplan.geometry import World
+from e2eplan.geometry.sdf import signed_distance
+from e2eplan.opt import plan_in_cubes
+w = World(columns=np.array([[1.0, 1.0, 0.3, 3.0]]), rings=np.zeros((0, 6)), size=np.array([5.0, 5.0, 3.0]))
+signed_distance(w, np.array([[0.0, 0.0, 1.0]]))
+c = np.stack([np.linspace(0.4, 8.0, 20), np.zeros(20), np.zeros(20)], -1)
+assert plan_in_cubes(np.zeros((3, 3)), None, c, np.full(20, 0.5)).converged
+"""
+
+
+def _source_deps() -> list[str]:
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    deps = {d for st in stages.values() for d in st.get("deps", []) if str(d).startswith("e2eplan")}
+    return sorted(deps)
+
+
+@pytest.mark.skipif(shutil.which("dvc") is None, reason="dvc not installed")
+def test_caches_in_the_source_tree_do_not_change_dvc_status(tmp_path):
+    deps = _source_deps()
+    assert "e2eplan/opt" in deps and "e2eplan/geometry" in deps
+    (tmp_path / "e2eplan").symlink_to(ROOT / "e2eplan")
+    shutil.copy(ROOT / ".dvcignore", tmp_path / ".dvcignore")
+    (tmp_path / "dvc.yaml").write_text(yaml.safe_dump({"stages": {"code": {"cmd": "echo ran > out.txt", "deps": deps, "outs": ["out.txt"]}}}))
+
+    def dvc(*args):
+        proc = subprocess.run(["dvc", *args], cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        return proc.stdout
+
+    dvc("init", "--no-scm", "-q")
+    assert "Running stage 'code'" in dvc("repro")
+    probes = []
+    try:
+        proc = subprocess.run([sys.executable, "-c", COMPILE], cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+        # new cache files, as a first compile after a code change or a new signature writes them
+        for pkg in ("opt", "geometry", "traj", "expert"):
+            cache = ROOT / "e2eplan" / pkg / "__pycache__"
+            cache.mkdir(exist_ok=True)
+            for name in (f"probe_{os.getpid()}.kernel-1.py311.nbi", f"probe_{os.getpid()}.kernel-1.py311.1.nbc",
+                         f"probe_{os.getpid()}.cpython-311.pyc"):
+                (cache / name).write_bytes(b"cache")
+                probes.append(cache / name)
+        status = dvc("status")
+        assert "changed" not in status and ("up to date" in status or status.strip() == ""), status
+        assert "Running stage" not in dvc("repro")
+    finally:
+        for p in probes:
+            p.unlink(missing_ok=True)
