@@ -123,6 +123,7 @@ def main() -> None:
         for B in (1, 3, 64, 256):
             batch = [np.stack(a) for a in zip(*probs[:B])]
             reps = max(1, 256 // B)
+            plan_in_cubes_batch(*batch, options=options)  # untimed: first-call costs stay out of the figure
             t0 = time.perf_counter()
             for _ in range(reps):
                 rb = plan_in_cubes_batch(*batch, options=options)
@@ -136,6 +137,7 @@ def main() -> None:
 
         for B in (3, 64):
             batch = [np.stack(a) for a in zip(*probs[:B])]
+            plan_in_cubes_batch(*batch, backend="torch", options=options)  # untimed first call
             t0 = time.perf_counter()
             rb = plan_in_cubes_batch(*batch, backend="torch", options=options)
             dt = time.perf_counter() - t0

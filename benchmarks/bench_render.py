@@ -60,7 +60,9 @@ def main() -> None:
           f"camera {cam.width}x{cam.height}, hfov {cam.hfov_deg:g}°")
     poses = random_poses(np.random.default_rng(args.seed), world, args.images)
     import open3d  # noqa: F401  (imports outside the timed scene builds)
-    import pybullet  # noqa: F401
+    from e2eplan.render.pybullet_renderer import import_pybullet
+
+    import_pybullet()  # without its build-time banner
 
     images = {}
     for kind in RENDERERS:

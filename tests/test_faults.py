@@ -34,6 +34,24 @@ def cli(*args, cwd, timeout=300):
     return subprocess.run([*CLI, *args], cwd=cwd, env=ENV, capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.fixture
+def main_in(monkeypatch, capsys):
+    """Run ``e2eplan.cli.main`` in this process (no start-up cost): (args, cwd) -> result with
+    returncode, stdout, stderr, like a subprocess."""
+    from types import SimpleNamespace
+
+    from e2eplan.cli import main
+
+    def run(*args, cwd):
+        monkeypatch.chdir(cwd)
+        capsys.readouterr()
+        code = main([*args])
+        out = capsys.readouterr()
+        return SimpleNamespace(returncode=code, stdout=out.out, stderr=out.err)
+
+    return run
+
+
 @pytest.fixture(scope="module")
 def art(tmp_path_factory):
     """Tiny worlds, experts, primitives and dataset files, made in-process."""
@@ -138,11 +156,11 @@ def test_readers_refuse_changed_or_malformed_files(case, name, tamper, needle, a
     assert "\n" not in message
 
 
-def test_stage_and_inspect_refuse_changed_inputs_in_one_line(art, tmp_path):
+def test_stage_and_inspect_refuse_changed_inputs_in_one_line(art, tmp_path, main_in):
     for name in ("worlds.h5", "experts.h5", "primitives.h5"):
         _copy(art, name, tmp_path)
     _set("experts.h5", "trajectories/points", (0, 0, 0), np.nan)[1](tmp_path / "experts.h5")
-    proc = cli("build-primitives", "--preset", "tiny", "--experts", "experts.h5", "--out", "p2.h5", "-q", cwd=tmp_path)
+    proc = main_in("build-primitives", "--preset", "tiny", "--experts", "experts.h5", "--out", "p2.h5", "-q", cwd=tmp_path)
     assert proc.returncode == 1 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert "experts.h5" in proc.stderr and "trajectories/points" in proc.stderr
     assert not (tmp_path / "p2.h5").exists()
@@ -153,7 +171,7 @@ def test_stage_and_inspect_refuse_changed_inputs_in_one_line(art, tmp_path):
         f.attrs["schema_version"] = "1"
     for target, needle in ((bad, "dataset depth is unreadable"), (tmp_path / "worlds.h5", "schema_version '1' is not an integer")):
         for extra in ([], ["--json"]):
-            proc = cli("inspect", str(target), *extra, cwd=tmp_path)
+            proc = main_in("inspect", str(target), *extra, cwd=tmp_path)
             assert proc.returncode == 1, proc.stderr
             lines = proc.stderr.strip().splitlines()
             assert len(lines) == 1 and str(target) in lines[0] and needle in lines[0], proc.stderr
@@ -163,11 +181,11 @@ def test_stage_and_inspect_refuse_changed_inputs_in_one_line(art, tmp_path):
                 assert info["valid"] is False and any(needle in p for p in info["problems"])
 
 
-def test_inspect_names_the_dataset_whose_bytes_changed(art, tmp_path):
+def test_inspect_names_the_dataset_whose_bytes_changed(art, tmp_path, main_in):
     path = _copy(art, "dataset.h5", tmp_path)
     with h5py.File(path, "r+") as f:
         f["velocity"][3, 1] += 0.5
-    proc = cli("inspect", str(path), "--json", cwd=tmp_path)
+    proc = main_in("inspect", str(path), "--json", cwd=tmp_path)
     assert proc.returncode == 1
     problems = json.loads(proc.stdout)["problems"]
     assert any("dataset velocity changed since written" in p for p in problems), problems
@@ -185,13 +203,13 @@ BAD_PATHS = [
 
 
 @pytest.mark.parametrize("case, args, code, needle", BAD_PATHS, ids=[b[0] for b in BAD_PATHS])
-def test_output_and_range_problems_before_any_work(case, args, code, needle, art, tmp_path):
+def test_output_and_range_problems_before_any_work(case, args, code, needle, art, tmp_path, main_in):
     for name in ("worlds.h5", "experts.h5", "primitives.h5"):
         _copy(art, name, tmp_path)
     (tmp_path / "adir").mkdir()
     before = {p: p.stat().st_mtime_ns for p in tmp_path.glob("*.h5")}
     t0 = time.perf_counter()
-    proc = cli(*args, "--preset", "tiny", "-q", cwd=tmp_path)
+    proc = main_in(*args, "--preset", "tiny", "-q", cwd=tmp_path)
     elapsed = time.perf_counter() - t0
     assert proc.returncode == code, proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -199,7 +217,7 @@ def test_output_and_range_problems_before_any_work(case, args, code, needle, art
     assert ".tmp-" not in proc.stderr
     assert {p: p.stat().st_mtime_ns for p in tmp_path.glob("*.h5")} == before  # nothing replaced or written
     assert not list(tmp_path.glob(".*tmp*")) and not list((tmp_path / "adir").iterdir())
-    assert elapsed < 60  # refused up front, not after the stage's work
+    assert elapsed < 20  # refused up front, not after the stage's work
 
 
 def test_stale_temporaries_of_dead_processes_are_removed(tmp_path):
@@ -281,12 +299,12 @@ def test_signal_stops_the_stage_and_its_workers(sig, code, word, art, tmp_path):
     assert not (tmp_path / "dataset.h5").exists() and not list(tmp_path.glob(".dataset.h5.tmp-*"))
 
 
-def test_sigkill_leaves_no_orphan_and_the_next_run_removes_its_temporary(art, tmp_path):
+def test_sigkill_leaves_no_orphan_and_the_next_run_removes_its_temporary(art, tmp_path, main_in):
     proc, children = _start_render(art, tmp_path)
     proc.kill()
     proc.wait(timeout=30)
     _assert_all_gone(children)
     assert list(tmp_path.glob(".dataset.h5.tmp-*"))  # a killed process cannot clean up ...
-    done = cli("gen-worlds", "--preset", "tiny", "-q", "--out", "dataset.h5", cwd=tmp_path)  # ... the next writer does
+    done = main_in("gen-worlds", "--preset", "tiny", "-q", "--out", "dataset.h5", cwd=tmp_path)  # ... the next writer does
     assert done.returncode == 0, done.stderr
     assert not list(tmp_path.glob(".dataset.h5.tmp-*"))
