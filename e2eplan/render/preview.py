@@ -65,6 +65,7 @@ def save_depth_preview(
             raise ArtifactError(f"{dataset_path}: no samples to preview")
         depth = depth_to_metres(f["depth"][rows], float(f["depth"].attrs.get("depth_scale", 0.001)))
         position, quaternion = f["position"][rows], f["quaternion"][rows]
+        label_points = f["label_points"][rows]
         world, split, expert = f["world"][rows], f["split"][rows], f["expert"][rows]
         worlds_path = Path(worlds_path) if worlds_path is not None else _worlds_path_of(f, dataset_path)
         renderer = str(f.attrs.get("renderer", "?"))
@@ -80,6 +81,9 @@ def save_depth_preview(
     for j in range(k):
         ax = axes[0, j]
         im = ax.imshow(depth[j], cmap="turbo", vmin=cam.near, vmax=cam.far, interpolation="nearest")
+        p_opt = planning_to_optical(label_points[j], position[j], quaternion[j])
+        uv = cam.project(p_opt)[p_opt[:, 2] > cam.near]
+        ax.plot(uv[:, 0] - 0.5, uv[:, 1] - 0.5, ".", color="white", mec="black", mew=0.4, ms=5)  # imshow: pixel centres at integers
         rec = records[int(world[j])]
         ax.set_title(f"sample {int(rows[j])} · {rec.name}\n({split_names[int(split[j])]}, expert row {int(expert[j])})", fontsize=8)
         ax.set_xticks([])
@@ -98,7 +102,7 @@ def save_depth_preview(
     cbar = fig.colorbar(im, ax=list(axes[0]), shrink=0.95, pad=0.01)
     cbar.set_label(f"z-depth (m), far = {cam.far:g} = no return", fontsize=8)
     fig.suptitle(f"{dataset_path.name}: {renderer} depth {cam.width}x{cam.height}, hfov {cam.hfov_deg:g}°; "
-                 "blue: camera field of view", fontsize=9)
+                 "blue: camera field of view; dots: the expert's constraint points (inspect --sample N for one sample with its cubes)", fontsize=9)
     png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png)
     plt.close(fig)
