@@ -1,12 +1,19 @@
 """Benchmark of the corridor optimizer (numba L-BFGS path; optional torch Newton path).
 
-Prints: the median wall time of one full ``plan_in_cubes`` solve (N = 4, λ = 5) on one core,
-with iteration counts and the shares converged / feasible; the time of one objective +
-gradient evaluation inside the kernel; solves per second of ``plan_in_cubes_batch`` for
-batches of 1, 3, 64 and 256 (on one core and on all cores numba is allowed).
+Prints, first, the dense feasibility beside the single-solve time for N = 4 and 5 pieces,
+ρ = 10 and 1000, for the current objective and for the old one (between-points weight 0, the
+constraint points only; "old" in the table): each solution sampled ``--dense`` (64) times per
+piece against the cubes of the constraint points around each sample (the union of the two
+cubes, as the dense check) — the shares of problems whose worst cube excess is ≤ 1 cm and ≤ 2 cm,
+the worst excess, and the largest relative excess of a dynamic limit (speed, acceleration,
+thrust, tilt angle); then the median wall time of one full ``plan_in_cubes`` solve (N = 4,
+λ = 5) on one core, with iteration counts and the shares converged / feasible; the time of one
+objective + gradient evaluation inside the kernel; solves per second of
+``plan_in_cubes_batch`` for batches of 1, 3, 64 and 256 (on one core and on all cores numba is
+allowed).
 
     python benchmarks/bench_optimizer.py [--problems 200] [--limit-samples K] [--memory M]
-                                         [--torch]
+                                         [--dense 64] [--torch]
 
 The single solves run on one thread (``numba.set_num_threads(1)``, the same as
 NUMBA_NUM_THREADS=1 for this code); the batches on 1 and on all threads numba may use. The
@@ -23,9 +30,13 @@ import time
 import numba
 import numpy as np
 
-from e2eplan.opt import SolverOptions, kernels, plan_in_cubes, plan_in_cubes_batch, planner
+from e2eplan.opt import SolverOptions, kernels, plan_in_cubes, plan_in_cubes_batch
 from e2eplan.opt.config import Limits
-from e2eplan.traj import minco
+
+try:
+    from e2eplan.opt import problem
+except ImportError:  # the code before the shared problem module
+    from e2eplan.opt import planner as problem
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "opt"))
 from corridors import feasible_corridor  # noqa: E402
@@ -36,35 +47,90 @@ def corridor(rng, n_pieces=4, lam=5):
     return feasible_corridor(rng, n_pieces, lam)[:4]
 
 
+def dense_excess(coeffs, T, head, centers, half, limits, samples):
+    """Worst cube excess (m, ≥ 0) and worst relative limit excess (≥ 0) of one solution at
+    ``samples`` + 1 samples per piece (the dense check's rule for the cubes, exact norms)."""
+    from e2eplan.opt import objective
+
+    d = objective.dense_violations(coeffs, T, head, centers, half, limits, samples)
+    s = np.arange(samples + 1) / samples
+    from e2eplan.traj import poly
+    from e2eplan.traj.flatness import GRAVITY
+
+    vel = poly.sample_pieces(coeffs, T, s, 1)
+    acc = poly.sample_pieces(coeffs, T, s, 2)
+    f = acc + np.array([0.0, 0.0, GRAVITY])
+    fn = np.linalg.norm(f, axis=-1)
+    tilt = np.degrees(np.arccos(np.clip(f[..., 2] / np.maximum(fn, 1e-12), -1.0, 1.0)))
+    rel = max(np.linalg.norm(vel, axis=-1).max() / limits.v_max - 1.0,
+              np.linalg.norm(acc, axis=-1).max() / limits.a_max - 1.0,
+              fn.max() / limits.thrust_max - 1.0, 1.0 - fn.min() / limits.thrust_min,
+              tilt.max() / limits.tilt_max_deg - 1.0, 0.0)
+    return d["cube"], rel
+
+
+def dense_table(args, over) -> None:
+    """The dense-feasibility shares and single-solve times, current and old objective."""
+    import dataclasses
+
+    limits = Limits()
+    variants = [("current", SolverOptions(**over))]
+    if "weight_between" in {f.name for f in dataclasses.fields(SolverOptions)}:
+        variants.append(("old", SolverOptions(**over, weight_between=0.0)))
+    print(f"dense feasibility, {args.dense} samples per piece, {args.problems} corridors each, "
+          f"one core; single-solve time in ms")
+    print(f"{'N':>2} {'rho':>5} {'objective':>9} | {'<=1cm':>6} {'<=2cm':>6} {'worst cm':>8} "
+          f"{'lim<=1%':>7} {'worst lim%':>10} | {'median ms':>9} {'p90 ms':>7} {'conv':>5} "
+          f"{'cost':>8}")
+    numba.set_num_threads(1)
+    for n_pieces in (4, 5):
+        rng = np.random.default_rng(1)
+        probs = [feasible_corridor(rng, n_pieces, 5)[:4] for _ in range(args.problems)]
+        for rho in (10.0, 1000.0):
+            for name, opts in variants:
+                plan_in_cubes(*probs[0], rho=rho, options=opts, pieces=n_pieces)
+                cube, lim, times, conv, costs = [], [], [], [], []
+                for p in probs:
+                    t0 = time.perf_counter()
+                    r = plan_in_cubes(*p, rho=rho, options=opts, pieces=n_pieces)
+                    times.append(time.perf_counter() - t0)
+                    conv.append(r.converged)
+                    costs.append(r.cost)
+                    c, rel = dense_excess(r.coeffs, r.T, p[0], p[2], p[3], limits, args.dense)
+                    cube.append(c)
+                    lim.append(rel)
+                cube, lim, times = np.array(cube), np.array(lim), np.array(times) * 1e3
+                print(f"{n_pieces:>2} {rho:>5.0f} {name:>9} | {np.mean(cube <= 0.01):6.3f} "
+                      f"{np.mean(cube <= 0.02):6.3f} {100 * cube.max():8.2f} "
+                      f"{np.mean(lim <= 0.01):7.3f} {100 * lim.max():10.2f} | "
+                      f"{np.median(times):9.3f} {np.percentile(times, 90):7.3f} "
+                      f"{np.mean(conv):5.3f} {np.median(costs):8.1f}", flush=True)
+
+
 def eval_time_us(head, tail, centers, half, options, reps=20000):
-    """Time of one objective + gradient evaluation inside compiled code (no dispatch)."""
+    """CPU time of one objective + gradient evaluation inside compiled code (no dispatch)."""
     from numba import njit
 
-    hb, tb, cb, hfb, lam = planner.prepare_batch(head[None], tail[None], centers[None],
+    hb, tb, cb, hfb, lam = problem.prepare_batch(head[None], tail[None], centers[None],
                                                  half[None], 4)
-    q0, T0 = planner.warm_start(hb, tb, cb, 4, options)
-    x = planner._pack_x(q0, T0, options)[0]
-    prm = planner.pack_params(Limits(), options, 10.0, lam)
+    q0, T0 = problem.warm_start(hb, tb, cb, 4, options)
+    x = problem.pack_x(q0, T0, options)[0]
+    prm = problem.pack_params(Limits(), options, 10.0, lam)
 
     @njit
     def loop(n, x, h, t, c, hf, prm):
         g = np.empty(x.shape[0])
-        lu_count, lu_index = minco.lu_pattern(4)
-        ab = np.empty((24, 13))
-        cc = np.empty((24, 3))
-        gc = np.empty((24, 3))
+        data = (4, h, t, c, hf, prm, kernels.work_arrays(4))
         s = 0.0
         for _ in range(n):
-            f, e = kernels.cost_grad(x, 4, h, t, c, hf, prm, ab, cc, gc, np.empty(4),
-                                     np.empty(4), np.empty((3, 3)), np.empty((4, 3)),
-                                     np.empty(3), np.empty(3), g, lu_count, lu_index)
+            f, e = kernels.cost_grad(x, data, g)
             s += f
         return s
 
     loop(1, x, hb[0], tb[0], cb[0], hfb[0], prm)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     loop(reps, x, hb[0], tb[0], cb[0], hfb[0], prm)
-    return (time.perf_counter() - t0) / reps * 1e6
+    return (time.process_time() - t0) / reps * 1e6
 
 
 def main() -> None:
@@ -74,6 +140,8 @@ def main() -> None:
                     help="SolverOptions.limit_samples (default: the options' default)")
     ap.add_argument("--memory", type=int, default=None,
                     help="SolverOptions.memory, the L-BFGS pairs (default: the options' default)")
+    ap.add_argument("--dense", type=int, default=64,
+                    help="samples per piece of the dense-feasibility table")
     ap.add_argument("--torch", action="store_true", help="also time the torch Newton path")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
@@ -85,8 +153,11 @@ def main() -> None:
           f"max_iterations {options.max_iterations}")
     t0 = time.perf_counter()
     plan_in_cubes(*probs[0], options=options)
+    print(f"first call (numba compile or cache load): {time.perf_counter() - t0:.2f} s")
+    dense_table(args, over)
+    t0 = time.perf_counter()
     plan_in_cubes_batch(*(np.stack(a) for a in zip(*probs[:2])), options=options)
-    print(f"first calls (numba compile or cache load): {time.perf_counter() - t0:.2f} s")
+    print(f"first batch call (numba compile or cache load): {time.perf_counter() - t0:.2f} s")
 
     numba.set_num_threads(1)
     times, its, conv, feas, costs = [], [], [], [], []

@@ -41,6 +41,11 @@ class SolverOptions:
 
     weight_cube: float = 2.0e4
     """Weight of each cube-membership violation (per constraint point and axis side)."""
+    weight_between: float = 5.0e3
+    """Weight of each cube violation of a sample between two constraint points (the penalty
+    samples that are not constraint points, each against the cube of the nearer point; see
+    :func:`e2eplan.opt.penalties.between_owner`); 0: the constraint points only (the paper's
+    formulation, the objective before continuous corridor constraints)."""
     weight_speed: float = 1.0e4
     """Weight of the speed violation at each limit sample."""
     weight_acc: float = 1.0e4
@@ -53,17 +58,18 @@ class SolverOptions:
     """Weight of ‖q_i − c‖² tying each waypoint to the centre of its cube (the last of its
     piece); 0 disables. A small value regularises the Hessian for implicit differentiation."""
     cube_margin: float = 0.0
-    """Margin, m, by which each cube is shrunk in the penalty (0: the paper's formulation,
-    constraint points inside the cubes). The trajectory between two constraint points may
-    bulge out of their cubes by a few cm; a margin of that size keeps dense samples inside
-    (the expert sets one; the dense check always uses the true cubes)."""
+    """Margin, m, by which each cube is shrunk in the penalty (constraint points and
+    between-points samples; the dense check always uses the true cubes). A stationary point
+    leaves a penalised sample up to about the smoothing width outside its (shrunk) cube; a
+    margin of that width keeps it inside the true one."""
     smoothing_cube: float = 1.0e-2
     """Width μ of the smoothed L1 penalty of the cube violations, m."""
     smoothing_dyn: float = 1.0e-2
     """Width μ of the smoothed L1 penalty of the dynamic-limit violations (m/s, m/s²)."""
     limit_samples: int = 10
-    """Samples per piece for the dynamic limits, at t = (j/K)·T_i, j = 1..K; a multiple of λ
-    includes the constraint points."""
+    """Penalty samples per piece K, at t = (j/K)·T_i, j = 1..K, a multiple of λ: every one is
+    checked against the dynamic limits; those at j = (K/λ)·m are the constraint points, the
+    others the between-points samples."""
     duration_floor: float = 0.02
     """Smallest piece duration, s: T = duration_floor + T(τ) with GCOPTER's map."""
     init_speed: float = 2.0

@@ -5,7 +5,8 @@ differentiates the KKT conditions of the constrained problem
 
     min_x F(x, φ)   s.t.   a_i(x, φ) = s_i (p_{j_i,k_i}(x) − c_{j_i,k_i}) − h_{j_i} ≤ 0,
 
-where F is J without the cube penalties (energy, ρΣT, dynamic-limit penalties, waypoint tie)
+where F is J without the constraint points' cube penalties (energy, ρΣT, the between-points
+and dynamic-limit penalties, waypoint tie)
 and a runs over the 2·3·Nλ cube faces. At the penalty solution x* the faces with a violation
 (a_i > 0, where the penalty acts) are taken as the active set and treated as equalities;
 their multipliers are the least-squares solution of ∇ₓF + Aᵀλ = 0 (clipped at 0). Every
@@ -27,6 +28,7 @@ from __future__ import annotations
 import torch
 
 from e2eplan.opt.config import Limits, SolverOptions
+from e2eplan.opt import objective_torch
 from e2eplan.opt.objective_torch import cost_terms, durations, expand_half, split_x
 from e2eplan.traj import minco_torch
 
@@ -36,9 +38,7 @@ def constraint_points(x: torch.Tensor, head: torch.Tensor, tail: torch.Tensor, l
     pieces = (x.shape[1] + 3) // 4
     q, tau = split_x(x, pieces)
     T = durations(tau, options)
-    coeffs = minco_torch.coefficients(head, tail, q, T)
-    fractions = torch.arange(1, lam + 1, dtype=x.dtype, device=x.device) / lam
-    return minco_torch.sample_pieces(coeffs, T, fractions, 0).reshape(x.shape[0], pieces * lam, 3)
+    return objective_torch.constraint_points(minco_torch.coefficients(head, tail, q, T), T, lam)
 
 
 def face_values(x, head, tail, centers, half, lam: int, options: SolverOptions) -> torch.Tensor:
@@ -53,7 +53,7 @@ def _smooth_part(x, head, tail, centers, half, limits, rho, options):
     pieces = (x.shape[1] + 3) // 4
     q, tau = split_x(x, pieces)
     t = cost_terms(q, tau, head, tail, centers, half, limits, rho, options)
-    return t["energy"] + t["time"] + t["limits"] + t["tie"]
+    return sum(v for k, v in t.items() if k != "cube")
 
 
 def kkt_output(

@@ -31,7 +31,8 @@ from e2eplan.opt.config import DEFAULT_RHO, Limits, SolverOptions
 from e2eplan.opt.errors import PlanInputError
 from e2eplan.opt.implicit import implicit_output, newton_polish, pd_shift
 from e2eplan.opt.objective_torch import cost_terms, cost_x, durations, split_x
-from e2eplan.traj import minco_torch, timemap
+from e2eplan.opt.problem import pack_x, validate_options, warm_start
+from e2eplan.traj import minco_torch
 
 
 def _np(t: torch.Tensor) -> np.ndarray:
@@ -82,7 +83,7 @@ def default_layer_options() -> SolverOptions:
     """
     return dataclasses.replace(
         SolverOptions(),
-        weight_cube=2.0e3, smoothing_cube=5.0e-2,
+        weight_cube=2.0e3, weight_between=2.0e3, smoothing_cube=5.0e-2,
         weight_speed=1.0e3, weight_acc=1.0e3, weight_thrust=1.0e3, weight_tilt=1.0e3, smoothing_dyn=5.0e-2,
         grad_tol=1.0e-7, rel_cost_tol=1.0e-15, max_iterations=2000,
     )
@@ -129,6 +130,9 @@ class CubeTrajectoryLayer(nn.Module):
         self.pieces, self.lam = int(pieces), int(lam)
         self.limits = Limits() if limits is None else limits
         self.rho = float(rho)
+        if self.pieces < 1 or self.lam < 1:
+            raise PlanInputError(f"pieces and lam must be >= 1, got {pieces}, {lam}")
+        validate_options(self.limits, options, self.rho, self.lam)
         self.options = options
         self.solver = solver
         self.damping = float(damping)
@@ -154,12 +158,18 @@ class CubeTrajectoryLayer(nn.Module):
         if half.shape not in ((B, M), (B, M, 3)):
             raise PlanInputError(f"half must be (B, {M}) or (B, {M}, 3), got {tuple(half.shape)}")
         if head.shape != (B, 3, 3) or (tail is not None and tail.shape != (B, 3, 3)):
-            raise PlanInputError("head and tail must be (B, 3, 3) rows p, v, a")
+            raise PlanInputError(f"head and tail must be ({B}, 3, 3) rows p, v, a, got "
+                                 f"{tuple(head.shape)} and {None if tail is None else tuple(tail.shape)}")
+        h = half.detach()
+        bad = torch.isfinite(h) & (h <= self.options.cube_margin)
+        if bool(bad.any()):
+            need = "> 0" if self.options.cube_margin == 0 else f"> cube_margin = {self.options.cube_margin}"
+            raise PlanInputError(f"half: cube half sides must be {need}, found {float(h[bad].min()):g} "
+                                 f"({int(bad.sum())} entries)")
 
     def _to_x(self, q: np.ndarray, T: np.ndarray, device) -> torch.Tensor:
         """(q (B, N−1, 3), T (B, N)) numpy → x (B, 4N−3) float64 = [q, τ(T − floor)], finite."""
-        tau = timemap.T_to_tau(np.maximum(T - self.options.duration_floor, 1e-9))
-        x = torch.as_tensor(np.concatenate([q.reshape(q.shape[0], -1), tau], 1), dtype=torch.float64, device=device)
+        x = torch.as_tensor(pack_x(q, T, self.options), dtype=torch.float64, device=device)
         return torch.where(torch.isfinite(x), x, torch.zeros_like(x))
 
     def _solve(self, head, tail, centers, half) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -177,8 +187,6 @@ class CubeTrajectoryLayer(nn.Module):
 
     def _warm_start(self, head, tail, centers) -> torch.Tensor:
         """The solver's warm start (cube centres, durations from distance / speed) as x (B, 4N−3)."""
-        from e2eplan.opt.planner import warm_start
-
         q0, T0 = warm_start(_np(head), _np(tail), _np(centers), self.pieces, self.options)
         return self._to_x(q0, T0, centers.device)
 

@@ -1,38 +1,34 @@
 """The corridor objective in plain numpy: the readable reference of the numba and torch paths.
 
 J(q, τ) = ∫‖jerk‖² + ρ ΣT
-        + w_cube Σ_{constraint points k, axes} [ℓ(p − c_k − h̃_k) + ℓ(c_k − p − h̃_k)]
-        + Σ_{limit samples} [w_v ℓ(‖v‖ − v_max) + w_a ℓ(‖a‖ − a_max)
-                             + w_f (ℓ(‖f‖ − f_max) + ℓ(f_min − ‖f‖)) + w_θ ℓ(cos θ_max ‖f‖ − f_z)]
+        + w_cube Σ_{constraint points k} P(p_k; cube k)
+        + w_between Σ_{between-points samples s} P(p_s; cube of the nearer point)
+        + Σ_{penalty samples} [w_v ℓ(‖v‖ − v_max) + w_a ℓ(‖a‖ − a_max)
+                               + w_f (ℓ(‖f‖ − f_max) + ℓ(f_min − ‖f‖)) + w_θ ℓ(cos θ_max ‖f‖ − f_z)]
         + w_tie Σ_i ‖q_i − c_{(i+1)λ−1}‖²,
 
-with h̃ = h − cube_margin, T = duration_floor + T(τ), f = a + g e_z, ℓ the smoothed L1 of width μ, ‖·‖ the smooth norm
-√(·+ε). Constraint point k = iλ + j − 1 sits at t = (j/λ)·T_i, j = 1..λ; limit samples at
-t = (j/K)·T_i, j = 1..K.
+P(p; c, h) = Σ_axes ℓ(p − c − h̃) + ℓ(c − p − h̃), h̃ = h − cube_margin, T = duration_floor + T(τ),
+f = a + g e_z, ℓ the smoothed L1 of width μ, ‖·‖ the smooth norm √(·+ε) (each term one function
+of :mod:`e2eplan.opt.penalties`). The penalty samples are t = (j/K)·T_i, j = 1..K (K =
+limit_samples, a multiple of λ); constraint point k = iλ + m − 1 is the sample j = (K/λ)·m;
+the samples between two points belong to the cube of the nearer one (both at the midpoint;
+before the first point, to cube 0 when the start lies in it).
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from e2eplan.opt import penalties
 from e2eplan.opt.config import Limits, SolverOptions
-from e2eplan.opt.constants import NORM_EPS
+from e2eplan.opt.penalties import NUMPY_OPS
 from e2eplan.traj import minco, poly, timemap
 from e2eplan.traj.flatness import GRAVITY
 
 
 def smoothed_l1(x: np.ndarray, mu: float) -> np.ndarray:
-    """GCOPTER's smoothed L1, vectorised: 0 (x ≤ 0), (μ − x/2)(x/μ)³ (0 < x < μ), x − μ/2."""
-    x = np.asarray(x, dtype=float)
-    r = np.clip(x / mu, 0.0, 1.0)
-    return np.where(x >= mu, x - 0.5 * mu, (mu - 0.5 * np.clip(x, 0.0, mu)) * r ** 3)
-
-
-def smooth_norm(v: np.ndarray) -> np.ndarray:
-    """(..., 3) → (...,) √(v·v + ε)."""
-    return np.sqrt((np.asarray(v) ** 2).sum(-1) + NORM_EPS)
+    """GCOPTER's smoothed L1 (:func:`e2eplan.opt.penalties.smoothed_l1`), value only."""
+    return penalties.smoothed_l1(np.asarray(x, dtype=float), mu, NUMPY_OPS)[0]
 
 
 def durations(tau: np.ndarray, options: SolverOptions) -> np.ndarray:
@@ -40,19 +36,18 @@ def durations(tau: np.ndarray, options: SolverOptions) -> np.ndarray:
     return options.duration_floor + timemap.tau_to_T(tau)
 
 
-def limit_violations(vel: np.ndarray, acc: np.ndarray, limits: Limits,
-                     norm=smooth_norm) -> dict[str, np.ndarray]:
-    """vel, acc (..., 3) → violations (...,) by kind: speed, acc, thrust_max, thrust_min, tilt
-    (≤ 0 when satisfied; m/s or m/s²)."""
+def limit_violations(vel: np.ndarray, acc: np.ndarray, limits: Limits) -> dict[str, np.ndarray]:
+    """vel, acc (..., 3) → violations (...,) by kind, exact norms: speed, acc, thrust_max,
+    thrust_min, tilt (≤ 0 when satisfied; m/s or m/s²)."""
     f = np.array(acc, dtype=float, copy=True)
     f[..., 2] += GRAVITY
-    fn = norm(f)
+    fn = np.linalg.norm(f, axis=-1)
     return {
-        "speed": norm(vel) - limits.v_max,
-        "acc": norm(acc) - limits.a_max,
+        "speed": np.linalg.norm(vel, axis=-1) - limits.v_max,
+        "acc": np.linalg.norm(acc, axis=-1) - limits.a_max,
         "thrust_max": fn - limits.thrust_max,
         "thrust_min": limits.thrust_min - fn,
-        "tilt": math.cos(math.radians(limits.tilt_max_deg)) * fn - f[..., 2],
+        "tilt": np.cos(np.radians(limits.tilt_max_deg)) * fn - f[..., 2],
     }
 
 
@@ -61,9 +56,9 @@ def constraint_points(coeffs: np.ndarray, T: np.ndarray, lam: int) -> np.ndarray
     return poly.sample_pieces(coeffs, T, poly.piece_fractions(lam)).reshape(-1, 3)
 
 
-def total_cost(q, tau, head, tail, centers, half, limits: Limits, rho: float,
-               options: SolverOptions, pieces: int) -> float:
-    """q (N−1, 3), τ (N,), head, tail (3, 3), centers (Nλ, 3), half (Nλ,) or (Nλ, 3) → J."""
+def cost_terms(q, tau, head, tail, centers, half, limits: Limits, rho: float,
+               options: SolverOptions, pieces: int) -> dict[str, float]:
+    """The terms of J: ``energy``, ``time``, ``cube``, ``between``, ``limits``, ``tie``."""
     half = np.asarray(half, dtype=float)
     centers = np.asarray(centers, dtype=float)
     if half.ndim == 1:
@@ -71,22 +66,22 @@ def total_cost(q, tau, head, tail, centers, half, limits: Limits, rho: float,
     lam = centers.shape[0] // pieces
     T = durations(tau, options)
     coeffs = minco.coefficients(head, tail, q, T)
-    cost = minco.energy(coeffs, T) + rho * T.sum()
-    off = constraint_points(coeffs, T, lam) - centers
-    half = half - options.cube_margin
-    cost += options.weight_cube * (smoothed_l1(off - half, options.smoothing_cube).sum()
-                                   + smoothed_l1(-off - half, options.smoothing_cube).sum())
     s = poly.piece_fractions(options.limit_samples)
-    viol = limit_violations(poly.sample_pieces(coeffs, T, s, 1),
-                            poly.sample_pieces(coeffs, T, s, 2), limits)
-    weights = {"speed": options.weight_speed, "acc": options.weight_acc,
-               "thrust_max": options.weight_thrust, "thrust_min": options.weight_thrust,
-               "tilt": options.weight_tilt}
-    for kind, v in viol.items():
-        cost += weights[kind] * smoothed_l1(v, options.smoothing_dyn).sum()
+    sampled = [poly.sample_pieces(coeffs, T, s, d)[None] for d in range(3)]
+    pen = penalties.corridor_penalties(*sampled, np.asarray(head, dtype=float)[None, 0],
+                                       centers[None], half[None], limits, options, lam,
+                                       NUMPY_OPS)
     tie = np.asarray(q) - centers[lam - 1:pieces * lam - 1:lam]
-    cost += options.weight_tie * (tie ** 2).sum()
-    return float(cost)
+    return {"energy": minco.energy(coeffs, T), "time": rho * float(T.sum()),
+            **{k: float(v[0]) for k, v in pen.items()},
+            "tie": options.weight_tie * float((tie ** 2).sum())}
+
+
+def total_cost(q, tau, head, tail, centers, half, limits: Limits, rho: float,
+               options: SolverOptions, pieces: int) -> float:
+    """q (N−1, 3), τ (N,), head, tail (3, 3), centers (Nλ, 3), half (Nλ,) or (Nλ, 3) → J."""
+    return float(sum(cost_terms(q, tau, head, tail, centers, half, limits, rho, options,
+                                pieces).values()))
 
 
 def dense_violations(coeffs, T, head, centers, half, limits: Limits,
@@ -120,7 +115,6 @@ def dense_violations(coeffs, T, head, centers, half, limits: Limits,
     if not head_in:
         vc = np.where(u - 1.0 < -1e-9, 0.0, vc)
     out = {"cube": float(max(vc.max(), 0.0))}
-    for kind, v in limit_violations(vel, acc, limits,
-                                    norm=lambda x: np.linalg.norm(x, axis=-1)).items():
+    for kind, v in limit_violations(vel, acc, limits).items():
         out[kind] = float(max(v.max(), 0.0))
     return out

@@ -18,7 +18,8 @@ import torch
 from e2eplan.opt.config import DEFAULT_RHO, Limits, SolverOptions
 from e2eplan.opt.constants import (ARMIJO_C1, CONVERGED_COST, CONVERGED_GRAD,
                                    LINESEARCH_FAILED, MAX_ITER, NOT_FINITE)
-from e2eplan.opt.objective_torch import cost_x, split_x
+from e2eplan.opt.objective_torch import cost_x, durations, split_x
+from e2eplan.opt.problem import finish, pack_params, pack_x, warm_start
 from e2eplan.traj import minco_torch
 
 BACKTRACK_STEPS = 30
@@ -111,23 +112,20 @@ def newton_solve(x0: torch.Tensor, head, tail, centers, half, limits: Limits | N
 def solve_torch_numpy(head, tail, centers, half, limits: Limits, rho: float,
                       options: SolverOptions, pieces: int, device=None,
                       dtype=torch.float64, init=None):
-    """numpy batch (validated by :func:`e2eplan.opt.planner.prepare_batch`) → BatchPlanResult,
+    """numpy batch (validated by :func:`e2eplan.opt.problem.prepare_batch`) → BatchPlanResult,
     solved with :func:`newton_solve` on ``device`` (default: CUDA when present, else CPU)."""
-    from e2eplan.opt import kernels
-    from e2eplan.opt.planner import _finish, _pack_x, pack_params, warm_start
+    from e2eplan.opt import dense, kernels
 
     if device is None:
         device = "cuda" if torch.cuda.is_available() else "cpu"
     q0, T0 = warm_start(head, tail, centers, pieces, options) if init is None else init
-    x0 = _pack_x(q0, T0, options)
+    x0 = pack_x(q0, T0, options)
     tt = lambda a: torch.as_tensor(a, dtype=dtype, device=device)  # noqa: E731
     h, t, c, hf = tt(head), tt(tail), tt(centers), tt(half)
     x, cost, iters, status = newton_solve(tt(x0), h, t, c, hf, limits, rho, options,
                                           max_iterations=options.max_iterations)
     with torch.no_grad():
         q, tau = split_x(x, pieces)
-        from e2eplan.opt.objective_torch import durations
-
         T = durations(tau, options)
         coeffs = minco_torch.coefficients(h, t, q, T)
         energy = minco_torch.energy(coeffs, T)
@@ -141,12 +139,12 @@ def solve_torch_numpy(head, tail, centers, half, limits: Limits, rho: float,
     status_np = np.where(finite, status_np, NOT_FINITE)
     kernels.ensure_fresh_cache()
     viol = np.empty(x_np.shape[0])
-    kernels.dense_check_batch(pieces, np.where(finite[:, None, None], c_np, 0.0),
+    dense.dense_check_batch(pieces, np.where(finite[:, None, None], c_np, 0.0),
                               np.where(finite[:, None], T_np, 1.0), head, centers, half,
                               pack_params(limits, options, rho, centers.shape[1] // pieces),
                               viol)
     viol = np.where(finite, viol, math.inf)
     cost_np = np.where(finite, cost_np, math.inf)
     energy_np = np.where(finite, energy_np, math.inf)
-    return _finish(x_np, x0, T_np, c_np, cost_np, energy_np, iters.cpu().numpy(), status_np,
+    return finish(x_np, x0, T_np, c_np, cost_np, energy_np, iters.cpu().numpy(), status_np,
                    viol, pieces, options)

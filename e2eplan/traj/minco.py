@@ -10,8 +10,8 @@ A(T) c = b(head, tail, q) has these rows (GCOPTER's order, which needs no pivoti
 
 A is banded with lower and upper bandwidth :data:`BAND` = 6. Every row is a derivative row
 β_k(T_i)·c_i (minus a constant on the next piece), so ∂(row)/∂T_i = β_{k+1}(T_i)·c_i; that is
-all the adjoint needs: for J(c(q, T), T), with λ = A⁻ᵀ ∂J/∂c, ∂J/∂q_i = λ_{6i+5} and
-∂J/∂T_i = ∂J/∂T_i|explicit − Σ_rows λ_r·β_{k+1}(T_i)·c_i.
+all the adjoint needs: for J(c(q, T), T), with the adjoint ν = A⁻ᵀ ∂J/∂c, ∂J/∂q_i = ν_{6i+5} and
+∂J/∂T_i = ∂J/∂T_i|explicit − Σ_rows ν_r·β_{k+1}(T_i)·c_i.
 
 The loop-style functions (``fill_*``, ``energy_partials``, ``propagate_grad``) compile
 unchanged under numba (the fast path of :mod:`e2eplan.opt` jits them); the array functions
@@ -122,19 +122,19 @@ def energy_partials(c: np.ndarray, T: np.ndarray, grad_c: np.ndarray,
 def propagate_grad(ab_lu: np.ndarray, T: np.ndarray, c: np.ndarray, grad_c: np.ndarray,
                    grad_T: np.ndarray, grad_q: np.ndarray) -> None:
     """Adjoint of c = A(T)⁻¹ b(q): given ∂J/∂c in grad_c (6N, 3) and explicit ∂J/∂T in grad_T,
-    leave λ = A⁻ᵀ ∂J/∂c in grad_c (λ rows 0–2 / 6N−3… are ∂J/∂head / ∂J/∂tail), write ∂J/∂q
+    leave the adjoint ν = A⁻ᵀ ∂J/∂c in grad_c (ν rows 0–2 / 6N−3… are ∂J/∂head / ∂J/∂tail), write ∂J/∂q
     (N−1, 3) to grad_q and add the implicit part to grad_T. ab_lu: :func:`banded.factor` of A."""
     banded.solve_transposed(ab_lu, BAND, BAND, grad_c)
     propagate_adjoint(T, c, grad_c, grad_T, grad_q)
 
 
 @jitable
-def propagate_adjoint(T: np.ndarray, c: np.ndarray, lam: np.ndarray, grad_T: np.ndarray,
+def propagate_adjoint(T: np.ndarray, c: np.ndarray, adjoint: np.ndarray, grad_T: np.ndarray,
                       grad_q: np.ndarray) -> None:
-    """The second half of :func:`propagate_grad`: given λ = A⁻ᵀ ∂J/∂c (6N, 3), write ∂J/∂q to
-    grad_q and add the implicit part −λᵀ (∂A/∂T) c to grad_T."""
+    """The second half of :func:`propagate_grad`: given the adjoint ν = A⁻ᵀ ∂J/∂c (6N, 3),
+    write ∂J/∂q to grad_q and add the implicit part −νᵀ (∂A/∂T) c to grad_T."""
     n_pieces = T.shape[0]
-    grad_c = lam
+    grad_c = adjoint
     row = np.empty(NCOEF)
     for i in range(n_pieces - 1):
         for d in range(3):

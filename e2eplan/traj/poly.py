@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from e2eplan.traj._jit import jitable
+
 DEGREE = 5
 """Polynomial degree of a MINCO s = 3 piece."""
 NCOEF = DEGREE + 1
@@ -80,3 +82,33 @@ def sample_pieces(coeffs: np.ndarray, T: np.ndarray, fractions: np.ndarray,
     T = np.asarray(T, dtype=float)
     t_local = T[:, None] * np.asarray(fractions, dtype=float)[None, :]
     return np.einsum("isk,ikd->isd", basis(t_local, deriv), np.asarray(coeffs, dtype=float))
+
+
+@jitable
+def derivs_at(c: np.ndarray, i: int, t: float, out: np.ndarray) -> None:
+    """out (4, 3) ← position, velocity, acceleration, jerk of piece i at local time t; c the
+    stacked coefficients (6N, 3), row 6i + k ↔ t^k (loop style, Horner; numba-safe)."""
+    for d in range(3):
+        c0 = c[6 * i, d]
+        c1 = c[6 * i + 1, d]
+        c2 = c[6 * i + 2, d]
+        c3 = c[6 * i + 3, d]
+        c4 = c[6 * i + 4, d]
+        c5 = c[6 * i + 5, d]
+        out[0, d] = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
+        out[1, d] = c1 + t * (2.0 * c2 + t * (3.0 * c3 + t * (4.0 * c4 + t * 5.0 * c5)))
+        out[2, d] = 2.0 * c2 + t * (6.0 * c3 + t * (12.0 * c4 + t * 20.0 * c5))
+        out[3, d] = 6.0 * c3 + t * (24.0 * c4 + t * 60.0 * c5)
+
+
+@jitable
+def add_basis_row(gc: np.ndarray, i: int, t: float, k: int, w: np.ndarray) -> None:
+    """gc[6i + n, :] += β_k(t)[n] · w (3,): the pull-back of a weight on the k-th derivative of
+    piece i at local time t onto its coefficients (6N, 3)."""
+    tp = 1.0
+    for n in range(k, NCOEF):
+        f = FALLING[k, n] * tp
+        gc[6 * i + n, 0] += f * w[0]
+        gc[6 * i + n, 1] += f * w[1]
+        gc[6 * i + n, 2] += f * w[2]
+        tp *= t

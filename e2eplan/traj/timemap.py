@@ -48,3 +48,11 @@ def dT_dtau_scalar(tau: float) -> float:
         return tau + 1.0
     den = (0.5 * tau - 1.0) * tau + 1.0
     return (1.0 - tau) / (den * den)
+
+
+@jitable
+def T_to_tau_scalar(T: float) -> float:
+    """Scalar :func:`T_to_tau` (T > 0) for loop-style (numba) code."""
+    if T > 1.0:
+        return np.sqrt(2.0 * T - 1.0) - 1.0
+    return 1.0 - np.sqrt(max(2.0 / T - 1.0, 0.0))

@@ -27,12 +27,14 @@ def _cos(a, b):
 def test_kkt_matches_the_penalty_gradient_when_penalties_are_stiff_and_differs_when_soft():
     head, centers, half = bent_corridor(3, seed=1, half=0.3)  # narrow cubes: several active faces
     w = torch.randn(3, 3, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
-    stiff = dataclasses.replace(default_layer_options(), weight_cube=2e5, smoothing_cube=1e-2)
+    # the constraint points only (the KKT variant makes them hard faces): no between-points term
+    points = dataclasses.replace(default_layer_options(), weight_between=0.0)
+    stiff = dataclasses.replace(points, weight_cube=2e5, smoothing_cube=1e-2)
     gp, hp, ip = _grads("implicit", stiff, head, centers, half, w)
     gk, hk, ik = _grads("kkt", stiff, head, centers, half, w)
     assert ip.converged.all() and ik.converged.all()
     assert float(_rel(gp, gk).max()) < 3e-2 and float(_rel(hp, hk).max()) < 3e-2
-    soft = default_layer_options()
+    soft = points
     gp, hp, _ = _grads("implicit", soft, head, centers, half, w)
     gk, hk, _ = _grads("kkt", soft, head, centers, half, w)
     assert float(_rel(gp, gk).max()) > 2e-2  # a soft penalty lets the constraint give

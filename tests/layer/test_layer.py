@@ -142,13 +142,18 @@ def test_bad_shapes_and_modes_are_refused():
         CubeTrajectoryLayer()(head, None, centers[:, :7], half)
     with pytest.raises(PlanInputError, match="backward"):
         CubeTrajectoryLayer(backward="magic")
+    for bad in (0.0, -0.2):  # zero or negative half sides: refused, never "converged"
+        with pytest.raises(PlanInputError, match="half sides must be > 0"):
+            CubeTrajectoryLayer()(head, None, centers, torch.full_like(half, bad))
+    with pytest.raises(PlanInputError, match="multiple of lam"):
+        CubeTrajectoryLayer(options=SolverOptions(limit_samples=7))
 
 
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     seed=st.integers(0, 10_000),
     speed=st.sampled_from([0.0, 2.0, 50.0]),
-    half=st.sampled_from([0.0, 0.05, 0.6, 3.0]),
+    half=st.sampled_from([1e-4, 0.05, 0.6, 3.0]),
     collapse=st.booleans(),
 )
 def test_no_nan_in_outputs_or_gradients(seed, speed, half, collapse):

@@ -36,7 +36,7 @@ def test_compiled_warm_start_equals_numpy(seed):
     options = SolverOptions()
     hb, tb, cb, _, lam = planner.prepare_batch(head[None], tail[None], centers[None],
                                                half[None], 4)
-    x_ref = planner._pack_x(*planner.warm_start(hb, tb, cb, 4, options), options)[0]
+    x_ref = planner.pack_x(*planner.warm_start(hb, tb, cb, 4, options), options)[0]
     x = np.empty(13)
     kernels.warm_start_x(4, hb[0], tb[0], cb[0], planner.pack_params(Limits(), options, 10.0,
                                                                      lam),

@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from corridors import feasible_corridor
-from e2eplan.opt import Limits, SolverOptions, kernels, objective, objective_torch, planner
+from e2eplan.opt import (Limits, SolverOptions, kernels, objective, objective_torch, penalties,
+                         planner)
 
 OPTS = SolverOptions(weight_tie=0.3, cube_margin=0.02)
 RHO = 10.0
@@ -22,7 +23,7 @@ def perturbed_problem(seed, boxes=False, shrink=0.3):
     hb, tb, cb, hfb, lam = planner.prepare_batch(head[None], tail[None], centers[None],
                                                  half[None], 4)
     q0, T0 = planner.warm_start(hb, tb, cb, 4, OPTS)
-    x = planner._pack_x(q0, T0, OPTS)[0] + rng.normal(scale=0.4, size=13)
+    x = planner.pack_x(q0, T0, OPTS)[0] + rng.normal(scale=0.4, size=13)
     head = head.copy()
     head[1] = rng.normal(scale=3.0, size=3)  # fast start: speed and thrust limits bite
     head[2] = rng.normal(scale=6.0, size=3)
@@ -80,9 +81,7 @@ def test_smoothed_l1_is_c2_and_matches_kernel():
     xs = np.linspace(-0.2, 0.3, 501)
     f = objective.smoothed_l1(xs, mu)
     ft = objective_torch.smoothed_l1(torch.tensor(xs), mu).numpy()
-    fk = np.array([kernels.smoothed_l1.py_func(float(v), mu)[0] for v in xs]) \
-        if hasattr(kernels.smoothed_l1, "py_func") else \
-        np.array([kernels.smoothed_l1(float(v), mu)[0] for v in xs])
+    fk = np.array([penalties.smoothed_l1_s(float(v), mu)[0] for v in xs])
     assert np.allclose(f, ft) and np.allclose(f, fk)
     assert (f >= 0).all() and (f[xs <= 0] == 0).all()
     d2 = np.diff(f, 2) / (xs[1] - xs[0]) ** 2

@@ -93,7 +93,7 @@ def test_degenerate_input_never_nan(case):
         head[1] = [300.0, -200.0, 50.0]
         head[2] = [1e3, 0.0, -1e3]
     else:
-        half = np.zeros(20)
+        half = np.full(20, 1e-6)
     r = plan_in_cubes(head, tail, centers, half)
     assert _all_finite(r)
     assert r.max_violation >= 0.0

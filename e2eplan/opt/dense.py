@@ -1,0 +1,85 @@
+"""The dense check after a solve: the largest violation of the cubes and limits, numba.
+
+``check_samples`` + 1 samples per piece (ends included). A sample between constraint points
+k and k+1 must lie in either of their cubes (the union; the penalty asks more, see
+:func:`e2eplan.opt.penalties.between_owner`); before the first point, in cube 0 (skipped when
+the start is outside it); the limits use the exact norms. The numpy reference is
+:func:`e2eplan.opt.objective.dense_violations`, held equal by a test.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from e2eplan.opt.lbfgs import finite
+from e2eplan.traj._jit import jitable
+from e2eplan.traj.poly import derivs_at
+
+
+@jitable
+def cube_violation(p, centers, half, k) -> float:
+    """max over axes of |p − c_k| − h_k (m; ≤ 0 inside)."""
+    m = -1e300
+    for d in range(3):
+        v = abs(p[d] - centers[k, d]) - half[k, d]
+        if v > m:
+            m = v
+    return m
+
+
+@jitable
+def dense_violation(n_pieces, c, T, head, centers, half, prm, st) -> float:
+    """Largest violation (≥ 0) of one solution: c (6N, 3), T (N,), head (3, 3), centers, half
+    (M, 3); ``prm`` supplies lam, check_samples, the limits and g; st (4, 3) work."""
+    lam = prm.lam
+    ns = prm.check_samples
+    worst = 0.0
+    head_in = cube_violation(head[0], centers, half, 0) <= 0.0
+    for i in range(n_pieces):
+        for j in range(ns + 1):
+            s = j / ns
+            derivs_at(c, i, s * T[i], st)
+            u = i * lam + s * lam  # continuous constraint-point index, point k at u = k + 1
+            k_hi = int(math.ceil(u - 1e-9)) - 1
+            if k_hi < 0:
+                k_hi = 0
+            if k_hi > n_pieces * lam - 1:
+                k_hi = n_pieces * lam - 1
+            vc = cube_violation(st[0], centers, half, k_hi)
+            if u - 1.0 < -1e-9:  # before the first constraint point
+                if not head_in:
+                    vc = 0.0
+            elif abs(u - round(u)) > 1e-9 and k_hi >= 1:
+                vp = cube_violation(st[0], centers, half, k_hi - 1)
+                if vp < vc:
+                    vc = vp
+            vv = 0.0
+            aa = 0.0
+            ff = 0.0
+            for d in range(3):
+                vv += st[1, d] * st[1, d]
+                aa += st[2, d] * st[2, d]
+                fd = st[2, d] + (prm.g if d == 2 else 0.0)
+                ff += fd * fd
+            fn = math.sqrt(ff)
+            fz = st[2, 2] + prm.g
+            for v in (vc, math.sqrt(vv) - prm.v_max, math.sqrt(aa) - prm.a_max,
+                      fn - prm.thrust_max, prm.thrust_min - fn, prm.cos_tilt * fn - fz):
+                if v > worst:
+                    worst = v
+    return worst
+
+
+@njit(cache=True, parallel=True)
+def dense_check_batch(n_pieces, coeffs, T, head, centers, half, prm, viol):
+    """coeffs (B, 6N, 3), T (B, N), head (B, 3, 3), centers, half (B, M, 3) → viol (B,)
+    filled with :func:`dense_violation` (inf where not finite)."""
+    for b in prange(coeffs.shape[0]):
+        if finite(coeffs[b]) and finite(T[b]):
+            viol[b] = dense_violation(n_pieces, coeffs[b], T[b], head[b], centers[b],
+                                      half[b], prm, np.empty((4, 3)))
+        else:
+            viol[b] = math.inf
