@@ -1,5 +1,3 @@
-# Parameters of the default pipeline (dvc repro): pipelines/default.yaml resolved with
-# 'e2eplan params --preset default --yaml'. 'e2eplan params' explains every key.
 common:
   pieces: 4
   lam: 5
@@ -66,6 +64,7 @@ record_experts:
   strict_corridor: false
   solver:
     weight_cube: 20000.0
+    weight_between: 5000.0
     weight_speed: 10000.0
     weight_acc: 10000.0
     weight_thrust: 10000.0

@@ -32,8 +32,9 @@ def _one(batch: int, mode: str, unroll_iterations: int, threads: int) -> dict:
 
     head, centers, half = bent_corridor(batch, seed=11)
     layer = CubeTrajectoryLayer(backward=mode, unroll_iterations=unroll_iterations)
-    # warm up: numba compilation / cache load, torch kernels
-    layer(head[:2], None, centers[:2].clone().requires_grad_(True), half[:2])
+    # warm up on the same batch (numba compilation or cache load of the path this batch size
+    # takes — serial up to 7 problems, parallel beyond — and torch kernels)
+    layer(head, None, centers.clone().requires_grad_(True), half)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     c = centers.clone().requires_grad_(True)
     h = half.clone().requires_grad_(True)

@@ -15,22 +15,15 @@ A trajectory passes when, with the tolerances of :class:`~e2eplan.expert.config.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from e2eplan.geometry import World
 from e2eplan.opt.config import Limits
+from e2eplan.opt.objective import constraint_points, limit_violations  # noqa: F401 (re-exported)
 from e2eplan.traj import poly
-from e2eplan.traj.flatness import thrust_vector
 
 REASONS = ("continuity", "outside_boxes", "limits", "collision")
 """Verification failure reasons, in the order they are tested."""
-
-
-def constraint_points(coeffs: np.ndarray, T: np.ndarray, lam: int) -> np.ndarray:
-    """coeffs (N, 6, 3), T (N,) → the Nλ constraint points (Nλ, 3) at t = (j/λ)·T_i, j = 1..λ."""
-    return poly.sample_pieces(coeffs, T, poly.piece_fractions(lam)).reshape(-1, 3)
 
 
 def dense_samples(coeffs: np.ndarray, T: np.ndarray, samples: int, deriv: int) -> np.ndarray:
@@ -60,18 +53,9 @@ def continuity_error(coeffs: np.ndarray, T: np.ndarray, head: np.ndarray, tail: 
 
 
 def limit_violation(vel: np.ndarray, acc: np.ndarray, limits: Limits) -> float:
-    """Largest violation (≥ 0, the solver's units) of the dynamic limits at samples (S, 3)."""
-    f = thrust_vector(acc)
-    fn = np.linalg.norm(f, axis=-1)
-    cos_tilt = math.cos(math.radians(limits.tilt_max_deg))
-    v = np.concatenate([
-        np.linalg.norm(vel, axis=-1) - limits.v_max,
-        np.linalg.norm(acc, axis=-1) - limits.a_max,
-        fn - limits.thrust_max,
-        limits.thrust_min - fn,
-        cos_tilt * fn - f[..., 2],
-    ])
-    return max(0.0, float(np.max(v)))
+    """Largest violation (≥ 0, the solver's units) of the dynamic limits at samples (S, 3)
+    (the optimizer's :func:`~e2eplan.opt.objective.limit_violations`)."""
+    return max(0.0, max(float(np.max(v)) for v in limit_violations(vel, acc, limits).values()))
 
 
 def box_violation(points: np.ndarray, box_center: np.ndarray, box_half: np.ndarray) -> float:

@@ -304,20 +304,27 @@ pool costs more than it saves there, a lot more on a loaded machine (B = 3, two 
 busy two-core machine: 370 solves/s parallel against 2,000 serial)."""
 
 
+@jitable
+def _plan_row(b, x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
+              init_duration_min, T, c, cost, energy, iters, evals, status, viol):
+    """Problem b of a batch through :func:`_plan_into`, its outputs into row b."""
+    f, e, it, ev, s, v = _plan_into(x[b], warm, n_pieces, head[b], tail[b], centers[b],
+                                    half[b], prm, init_speed, init_duration_min, T[b], c[b])
+    cost[b] = f
+    energy[b] = e
+    iters[b] = it
+    evals[b] = ev
+    status[b] = s
+    viol[b] = v
+
+
 @njit(cache=True)
 def plan_batch_serial(x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
                       init_duration_min, T, c, cost, energy, iters, evals, status, viol):
     """:func:`plan_batch` on the calling thread only (small batches)."""
     for b in range(x.shape[0]):
-        f, e, it, ev, s, v = _plan_into(x[b], warm, n_pieces, head[b], tail[b], centers[b],
-                                        half[b], prm, init_speed, init_duration_min, T[b],
-                                        c[b])
-        cost[b] = f
-        energy[b] = e
-        iters[b] = it
-        evals[b] = ev
-        status[b] = s
-        viol[b] = v
+        _plan_row(b, x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
+                  init_duration_min, T, c, cost, energy, iters, evals, status, viol)
 
 
 @njit(cache=True, parallel=True)
@@ -327,15 +334,8 @@ def plan_batch(x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
     problem: x (B, n) in and out; head, tail (B, 3, 3); centers, half (B, M, 3); T (B, N),
     c (B, 6N, 3) and the (B,) outputs filled."""
     for b in prange(x.shape[0]):
-        f, e, it, ev, s, v = _plan_into(x[b], warm, n_pieces, head[b], tail[b], centers[b],
-                                        half[b], prm, init_speed, init_duration_min, T[b],
-                                        c[b])
-        cost[b] = f
-        energy[b] = e
-        iters[b] = it
-        evals[b] = ev
-        status[b] = s
-        viol[b] = v
+        _plan_row(b, x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
+                  init_duration_min, T, c, cost, energy, iters, evals, status, viol)
 
 
 @njit(cache=True)

@@ -9,7 +9,7 @@ import numpy as np
 
 from e2eplan.errors import E2eplanError
 from e2eplan.geometry import World
-from e2eplan.render.camera import Camera
+from e2eplan.render.camera import Camera, check_pose  # noqa: F401 (re-exported)
 
 
 class RendererKind(str, enum.Enum):
@@ -67,14 +67,3 @@ def make_renderer(
     from e2eplan.render.open3d_renderer import Open3DDepthRenderer
 
     return Open3DDepthRenderer(world, camera, threads=threads)
-
-
-def check_pose(position_world: np.ndarray, quaternion_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Validate a pose: position (3,) and quaternion (4,) finite, quaternion non-zero; returns float64 copies."""
-    p = np.asarray(position_world, dtype=np.float64).reshape(-1)
-    q = np.asarray(quaternion_xyzw, dtype=np.float64).reshape(-1)
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
-        raise ValueError(f"position_world must be 3 finite numbers, got {p.tolist()}")
-    if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
-        raise ValueError(f"quaternion_xyzw must be 4 finite numbers, not all zero, got {q.tolist()}")
-    return p, q / np.linalg.norm(q)

@@ -176,3 +176,14 @@ def camera_from_attrs(attrs) -> Camera:
         near=float(attrs["near"]),
         far=float(attrs["far"]),
     )
+
+
+def check_pose(position_world: np.ndarray, quaternion_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Validate a pose: position (3,) and quaternion (4,) finite, quaternion non-zero; returns float64 copies."""
+    p = np.asarray(position_world, dtype=np.float64).reshape(-1)
+    q = np.asarray(quaternion_xyzw, dtype=np.float64).reshape(-1)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"position_world must be 3 finite numbers, got {p.tolist()}")
+    if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
+        raise ValueError(f"quaternion_xyzw must be 4 finite numbers, not all zero, got {q.tolist()}")
+    return p, q / np.linalg.norm(q)

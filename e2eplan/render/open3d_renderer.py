@@ -12,8 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from e2eplan.geometry import World
-from e2eplan.render.base import check_pose
-from e2eplan.render.camera import Camera, optical_to_world
+from e2eplan.render.camera import Camera, check_pose, optical_to_world
 from e2eplan.render.meshes import world_mesh
 
 

@@ -27,8 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from e2eplan.geometry import World
-from e2eplan.render.base import check_pose
-from e2eplan.render.camera import Camera, optical_to_world
+from e2eplan.render.camera import Camera, check_pose, optical_to_world
 from e2eplan.render.meshes import bound_planes, bounds_margin, cylinder_mesh, torus_mesh
 
 CLEAR_DEPTH = np.float32(1.0 - 2.0**-24)

@@ -151,3 +151,41 @@ def test_torch_backend_polishes_numba_solution():
     assert (rt.cost <= rn.cost * (1 + 1e-9)).all()
     assert np.allclose(rt.cost, rn.cost, rtol=1e-2)
     assert rt.max_violation.max() <= rn.max_violation.max() + 0.05
+
+
+@pytest.mark.parametrize("bad", [0.0, -0.1])
+def test_zero_or_negative_half_sides_are_refused(bad):
+    head, tail, centers, half, _, _ = feasible_corridor(0)
+    half = half.copy()
+    half[7] = bad
+    with pytest.raises(PlanInputError, match="half sides must be > 0"):
+        plan_in_cubes(head, tail, centers, half)
+    with pytest.raises(PlanInputError, match="half sides must be > 0"):
+        plan_in_cubes_batch(head[None], tail[None], centers[None], half[None])
+    with pytest.raises(PlanInputError, match="cube_margin"):
+        plan_in_cubes(head, tail, centers, np.full(20, 0.05),
+                      options=SolverOptions(cube_margin=0.05))
+
+
+def test_wrong_init_strings_and_single_shapes_raise_plan_input_errors():
+    head, tail, centers, half, _, _ = feasible_corridor(0)
+    with pytest.raises(PlanInputError, match=r"init must be \(q0 \(3, 3\), T0 \(4,\)\)"):
+        plan_in_cubes(head, tail, centers, half, init=(np.zeros((2, 3)), np.ones(4)))
+    with pytest.raises(PlanInputError, match="init must be a pair"):
+        plan_in_cubes(head, tail, centers, half, init=np.zeros(3))
+    with pytest.raises(PlanInputError, match=r"init must be \(q0 \(2, 3, 3\)"):
+        plan_in_cubes_batch(head[None].repeat(2, 0), tail[None].repeat(2, 0),
+                            centers[None].repeat(2, 0), half[None].repeat(2, 0),
+                            init=(np.zeros((3, 3)), np.ones(4)))
+    with pytest.raises(PlanInputError, match="centers must be an array of numbers"):
+        plan_in_cubes(head, tail, [["a", "b", "c"]] * 20, half)
+    with pytest.raises(PlanInputError, match="head must be an array of numbers"):
+        plan_in_cubes("start", tail, centers, half)
+    with pytest.raises(PlanInputError, match=r"head must be \(3, 3\) rows p, v, a, got \(2, 3\)"):
+        plan_in_cubes(head[:2], tail, centers, half)
+    with pytest.raises(PlanInputError, match=r"half must be \(20,\) or \(20, 3\), got \(19,\)"):
+        plan_in_cubes(head, tail, centers, half[:19])
+    with pytest.raises(PlanInputError, match=r"centers must be \(N\*lam, 3\), got \(20, 2\)"):
+        plan_in_cubes(head, tail, centers[:, :2], half)
+    with pytest.raises(PlanInputError, match="multiple of lam"):
+        plan_in_cubes(head, tail, centers, half, options=SolverOptions(limit_samples=12))
