@@ -1,3 +1,5 @@
+# Parameters of the default pipeline (dvc repro): pipelines/default.yaml resolved with
+# 'e2eplan params --preset default --yaml'. 'e2eplan params' explains every key.
 common:
   pieces: 4
   lam: 5
