@@ -62,6 +62,7 @@ def main() -> None:
     ap.add_argument("--batches", type=int, nargs="+", default=[64, 256])
     ap.add_argument("--unroll-iterations", type=int, default=80)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--modes", nargs="+", default=["implicit", "unroll"], choices=["implicit", "unroll"])
     ap.add_argument("--memory-budget-gb", type=float, default=8.0,
                     help="cap the unroll's iterations so that its graph stays below this (≈1.3 MB per sample-iteration)")
     ap.add_argument("--child", nargs=2, metavar=("BATCH", "MODE"), help=argparse.SUPPRESS)
@@ -75,7 +76,7 @@ def main() -> None:
         if iters < args.unroll_iterations:
             print(f"B={batch}: unroll capped at {iters} iterations to stay within {args.memory_budget_gb} GB "
                   f"(time and memory grow linearly with iterations, so the ratios below are lower bounds)")
-        for mode in ("implicit", "unroll"):
+        for mode in args.modes:
             cmd = [sys.executable, __file__, "--child", str(batch), mode, "--unroll-iterations",
                    str(iters), "--threads", str(args.threads)]
             env = {**os.environ, "NUMBA_NUM_THREADS": str(args.threads)}
@@ -86,7 +87,7 @@ def main() -> None:
                   f"peak RSS +{r['peak_rss_growth_MB']:8.1f} MB  "
                   f"converged {r['converged']:.0%}", flush=True)
     print()
-    for batch in args.batches:
+    for batch in args.batches if set(args.modes) == {"implicit", "unroll"} else ():
         imp = next(r for r in rows if r["batch"] == batch and r["mode"] == "implicit")
         unr = next(r for r in rows if r["batch"] == batch and r["mode"] == "unroll")
         print(f"B={batch}: backward implicit is {unr['backward_s'] / max(imp['backward_s'], 1e-9):.1f}x faster "

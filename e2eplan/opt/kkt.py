@@ -9,12 +9,12 @@ where F is J without the constraint points' cube penalties (energy, ρΣT, the b
 and dynamic-limit penalties, waypoint tie)
 and a runs over the 2·3·Nλ cube faces. At the penalty solution x* the faces with a violation
 (a_i > 0, where the penalty acts) are taken as the active set and treated as equalities;
-their multipliers are the least-squares solution of ∇ₓF + Aᵀλ = 0 (clipped at 0). Every
-sample's system is padded to all 2·3·Nλ faces: an inactive face i gets the row λ_i = 0, so
+their multipliers η are the least-squares solution of ∇ₓF + Aᵀη = 0 (clipped at 0). Every
+sample's system is padded to all 2·3·Nλ faces: an inactive face i gets the row η_i = 0, so
 
-    K = [[∇²ₓₓL, Aᵀ M], [M A, I − M]],   r(x, λ, φ) = [∇ₓF + Aᵀ M λ, M a + (I − M) λ]
+    K = [[∇²ₓₓL, Aᵀ M], [M A, I − M]],   r(x, η, φ) = [∇ₓF + Aᵀ M η, M a + (I − M) η]
 
-with M the diagonal active mask, and (dx, dλ)/dφ = −K⁻¹ ∂r/∂φ. As in :mod:`e2eplan.opt.implicit`,
+with M the diagonal active mask, and (dx, dη)/dφ = −K⁻¹ ∂r/∂φ. As in :mod:`e2eplan.opt.implicit`,
 the returned x has the value x* and this derivative: x* − (s − stopgrad(s)), s = stopgrad(K)⁻¹ r.
 
 The two derivatives agree when the penalties are stiff and the active set does not change
@@ -96,13 +96,13 @@ def kkt_output(
     nF = A.shape[1]
     eyeF = torch.eye(nF, dtype=x_star.dtype, device=x_star.device)
     G = Am @ Am.transpose(-1, -2) + torch.diag_embed(1.0 - M) + 1e-12 * eyeF
-    lam_star = -torch.linalg.solve(G, (Am @ gF[..., None])[..., 0]) * M
-    lam_star = lam_star.clamp_min(0.0)
+    multipliers = -torch.linalg.solve(G, (Am @ gF[..., None])[..., 0]) * M
+    multipliers = multipliers.clamp_min(0.0)
 
     def L_single(x, h, t, c, s, mult):
         return F_single(x, h, t, c, s) + (mult * a_single(x, h, t, c, s)).sum()
 
-    H_L = torch.func.vmap(torch.func.jacrev(torch.func.grad(L_single)))(x_star, dh, dt, dc, ds, lam_star)
+    H_L = torch.func.vmap(torch.func.jacrev(torch.func.grad(L_single)))(x_star, dh, dt, dc, ds, multipliers)
     H_L = 0.5 * (H_L + H_L.transpose(-1, -2))
     scale = H_L.diagonal(dim1=-2, dim2=-1).abs().amax(-1).clamp_min(1.0)
     eyeD = torch.eye(D, dtype=x_star.dtype, device=x_star.device)
@@ -116,10 +116,10 @@ def kkt_output(
         Fv = _smooth_part(xr, head, tail, centers, half, limits, rho, options)
         (gF_live,) = torch.autograd.grad(Fv.sum(), xr, create_graph=True)
         a_live = face_values(x_star, head, tail, centers, half, lam, options)
-    r = torch.cat([gF_live + (Am.transpose(-1, -2) @ lam_star[..., None])[..., 0], M * a_live + (1.0 - M) * lam_star], dim=1)
+    r = torch.cat([gF_live + (Am.transpose(-1, -2) @ multipliers[..., None])[..., 0], M * a_live + (1.0 - M) * multipliers], dim=1)
     sol, info = torch.linalg.solve_ex(K, r[..., None])
     ok = (info == 0) & torch.isfinite(sol).flatten(1).all(1)
     if mask is not None:
         ok = ok & mask
     step = torch.where(ok[:, None], sol[:, :D, 0], torch.zeros_like(sol[:, :D, 0]))
-    return x_star - (step - step.detach()), lam_star.detach(), active
+    return x_star - (step - step.detach()), multipliers.detach(), active

@@ -74,8 +74,8 @@ def newton_solve(x0: torch.Tensor, head, tail, centers, half, limits: Limits | N
         H = torch.where(torch.isfinite(H), H, torch.zeros_like(H))
         evals, evecs = torch.linalg.eigh(H)
         floor = options.newton_damping * evals.abs().amax(-1, keepdim=True).clamp(min=1e-8)
-        lam = torch.maximum(evals.abs(), floor)
-        d = -(evecs @ ((evecs.transpose(-1, -2) @ g[..., None])[..., 0] / lam)[..., None])[..., 0]
+        eig = torch.maximum(evals.abs(), floor)
+        d = -(evecs @ ((evecs.transpose(-1, -2) @ g[..., None])[..., 0] / eig)[..., None])[..., 0]
         d = d * (MAX_STEP / d.abs().amax(-1, keepdim=True).clamp(min=MAX_STEP))
         dg = (d * g).sum(-1)
         step = torch.ones(B, dtype=x.dtype, device=dev)
