@@ -66,6 +66,7 @@ record_experts:
   strict_corridor: false
   solver:
     weight_cube: 20000.0
+    weight_between: 5000.0
     weight_speed: 10000.0
     weight_acc: 10000.0
     weight_thrust: 10000.0
