@@ -189,6 +189,31 @@ def render_dataset(
     _done(path)
 
 
+@app.command("fly")
+def fly_(
+    worlds: WorldsOpt = Path("worlds.h5"),
+    world: Annotated[str, typer.Option("--world", help="Name of the world to fly in (e.g. world_0007).")] = ...,
+    planner: Annotated[str, typer.Option("--planner", help="classical, learned or learned-noopt.")] = "classical",
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Episode seed: picks the start edge, start and goal (and camera noise).")] = 0,
+    out: Annotated[Path, typer.Option("--out", help="Output rollout (schema e2eplan/rollout).")] = Path("flight.h5"),
+    model: Annotated[Optional[Path], typer.Option("--model", help="Model artifact for the learned planners.")] = None,
+    png: Annotated[Optional[Path], typer.Option("--png", help="Also draw the flown path over the world's top view.")] = None,
+    preset: PresetOpt = None,
+    params: ParamsOpt = None,
+    set_: SetOpt = None,
+    debug: DebugOpt = False,
+) -> None:
+    """Fly one closed-loop episode (PyBullet quadrotor, depth camera, receding-horizon planner) across a world."""
+    from e2eplan.sim import stage
+
+    p = _params(preset, params, set_)
+    path = stage.main(p, _input(worlds, "--worlds"), world, planner, seed, out,
+                      model=None if model is None else _input(model, "--model"), png=png)
+    if png is not None:
+        _done(png)
+    _done(path)
+
+
 # ----------------------------------------------------------------------------- tools
 
 
@@ -197,7 +222,7 @@ def inspect_(
     file: Annotated[Path, typer.Argument(help="Any e2eplan artifact (.h5).")],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object (schema, provenance, datasets, summary, valid, problems).")] = False,
     png: Annotated[
-        Optional[Path], typer.Option("--png", help="Write a picture: worlds (top view), experts (trajectories over the world), primitives (the library), dataset (depth images and the camera's view).")
+        Optional[Path], typer.Option("--png", help="Write a picture: worlds (top view), experts (trajectories over the world), primitives (the library), dataset (depth images and the camera's view), rollout (the flown path).")
     ] = None,
     world: Annotated[Optional[str], typer.Option("--world", help="With --png on a worlds file: which world (default: the first).")] = None,
     debug: DebugOpt = False,
@@ -302,6 +327,15 @@ def _inspect_png(file: Path, info: dict, png: Path, world: str | None) -> None:
         from e2eplan.render.preview import save_depth_preview
 
         save_depth_preview(file, _worlds_input(file, info), png)
+    elif schema == "e2eplan/rollout":
+        from e2eplan.sim.io import read_rollout
+        from e2eplan.sim.plot import save_rollout_png
+        from e2eplan.sim.stage import find_world
+
+        rollout = read_rollout(file)
+        rec = find_world(_worlds_input(file, info), rollout.world)
+        radius = float(((info.get("config") or {}).get("common") or {}).get("drone_radius", 0.0))
+        save_rollout_png(rollout, rec.world, png, drone_radius=radius)
     else:
         raise E2eplanError(f"{file}: no picture for schema {schema}")
     typer.echo(f"wrote {png}", err=True)
@@ -326,7 +360,8 @@ def _register_all_schemas() -> None:
             pass
 
 
-_SCHEMA_MODULES = ("e2eplan.world.io", "e2eplan.expert.io", "e2eplan.primitives.io", "e2eplan.render.dataset_io")
+_SCHEMA_MODULES = ("e2eplan.world.io", "e2eplan.expert.io", "e2eplan.primitives.io", "e2eplan.render.dataset_io",
+                   "e2eplan.sim.io")
 
 
 # ----------------------------------------------------------------------------- entry point

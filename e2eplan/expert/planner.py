@@ -145,11 +145,14 @@ class CorridorProblem:
         return self.corridor.half[self.box_index]
 
 
-def corridor_problem(world: World, grid: OccupancyGrid, cfg: RecordExpertsConfig, settings: PlannerSettings,
+def corridor_problem(world: World | None, grid: OccupancyGrid, cfg: RecordExpertsConfig, settings: PlannerSettings,
                      p_start: np.ndarray, local_goal: np.ndarray,
                      timings: dict[str, float] | None = None) -> CorridorProblem | str:
     """Goal pushing, search, shortening and corridor from ``p_start`` (3,) to ``local_goal`` (3,)
-    (world) → the problem, or the failure reason (a string of :data:`FAILURE_REASONS`)."""
+    (world) → the problem, or the failure reason (a string of :data:`FAILURE_REASONS`).
+
+    ``world`` None (a planner that knows only its own map, e2eplan.sim's classical planner)
+    skips the exact check of the boxes against the true obstacles (``corridor_unsafe``)."""
     t = time.perf_counter()
     start = grid.cell_of(p_start)
     if not grid.is_free(start):
@@ -178,7 +181,7 @@ def corridor_problem(world: World, grid: OccupancyGrid, cfg: RecordExpertsConfig
     if len(corridor) > settings.n_points + 1:
         _add_time(timings, "corridor", t)
         return "corridor_too_long"
-    if not np.all(corridor_free(world, corridor, settings.drone_radius)):
+    if world is not None and not np.all(corridor_free(world, corridor, settings.drone_radius)):
         _add_time(timings, "corridor", t)
         return "corridor_unsafe"
     polyline = grid.center_of(vertices)

@@ -1,0 +1,158 @@
+"""The rollout artifact (schema ``e2eplan/rollout``, DESIGN §12): one closed-loop episode.
+
+Datasets (world frame, float64): ``time`` (K,), ``position`` (K, 3), ``velocity`` (K, 3),
+``quaternion`` (K, 4, x y z w) of the body at the logging rate; group ``/plans`` with one row per
+replan: ``time`` (P,), ``latency_ms`` (P,), ``objective`` (P,) (energy + ρΣT; NaN where not ok),
+``ok`` (P,) bool. Root attributes: ``world``, ``planner``, ``seed``, ``start`` (3,), ``goal`` (3,),
+``reached``, ``collided`` (the body's sphere of ``body_radius`` met an obstacle, the ground or the
+ceiling), ``flight_time`` (s), ``min_clearance`` (m, body centre to the nearest obstacle surface).
+
+Extras beyond DESIGN §12: ``reference`` (K, 3) the tracked reference position; in ``/plans``:
+``latency/<part>`` (P,) per part of the call, ``reason`` (P,) failure reason ('' when ok),
+``action`` (P,) 'new' / 'keep' / 'brake', ``coeffs`` (P, N, 6, 3) and ``durations`` (P, N) of each
+successful plan (zeros otherwise); root attributes ``end_reason``, ``body_radius``, ``mean_speed``.
+
+``latency_ms`` is wall-clock: two runs of the same episode differ only there (and in the hash).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from e2eplan.artifacts import DatasetSpec, Schema, open_artifact, register_schema, write_artifact, write_dataset
+from e2eplan.errors import ArtifactError
+from e2eplan.sim.loop import END_REASONS, Rollout
+
+DATASETS = {
+    "time": DatasetSpec("f", ("K",)),
+    "position": DatasetSpec("f", ("K", 3)),
+    "velocity": DatasetSpec("f", ("K", 3)),
+    "quaternion": DatasetSpec("f", ("K", 4)),
+    "plans/time": DatasetSpec("f", ("P",)),
+    "plans/latency_ms": DatasetSpec("f", ("P",)),
+    "plans/objective": DatasetSpec("f", ("P",)),
+    "plans/ok": DatasetSpec("b", ("P",)),
+}
+ROOT_ATTRS = ("world", "planner", "seed", "start", "goal", "reached", "collided", "flight_time", "min_clearance")
+"""Root attributes DESIGN §12 requires."""
+
+
+def _validate(f: h5py.File) -> list[str]:
+    problems = [f"missing root attribute '{a}'" for a in ROOT_ATTRS if a not in f.attrs]
+    for name in ("time", "position", "velocity", "quaternion", "plans/time", "plans/latency_ms"):
+        if f[name].size and not np.all(np.isfinite(f[name][()])):
+            problems.append(f"{name} has non-finite values")
+    t = f["time"][()]
+    if t.size > 1 and np.any(np.diff(t) <= 0):
+        problems.append("time is not increasing")
+    q = f["quaternion"][()]
+    if q.size and np.max(np.abs(np.linalg.norm(q, axis=1) - 1.0)) > 1e-6:
+        problems.append("quaternion rows are not unit")
+    ok = f["plans/ok"][()]
+    obj = f["plans/objective"][()]
+    if ok.size and not np.all(np.isfinite(obj[ok])):
+        problems.append("plans/objective is not finite where ok")
+    if not problems and bool(f.attrs["reached"]) and bool(f.attrs["collided"]):
+        problems.append("reached and collided both set")
+    return problems
+
+
+def _summarize(f: h5py.File) -> dict[str, Any]:
+    ok = f["plans/ok"][()]
+    lat = f["plans/latency_ms"][()]
+    obj = f["plans/objective"][()]
+    pos = f["position"][()]
+    out = {
+        "world": str(f.attrs["world"]), "planner": str(f.attrs["planner"]), "seed": int(f.attrs["seed"]),
+        "end_reason": str(f.attrs.get("end_reason", "")),
+        "reached": bool(f.attrs["reached"]), "collided": bool(f.attrs["collided"]),
+        "flight_time_s": float(f.attrs["flight_time"]), "min_clearance_m": float(f.attrs["min_clearance"]),
+        "mean_speed": float(f.attrs.get("mean_speed", np.nan)),
+        "replans": int(ok.size), "plans_ok": int(ok.sum()),
+        "objective_mean": float(np.mean(obj[ok])) if ok.any() else None,
+        "latency_ms": {"mean": float(lat.mean()), "p50": float(np.percentile(lat, 50)),
+                       "p95": float(np.percentile(lat, 95))} if lat.size else None,
+    }
+    if "reference" in f and pos.size:
+        err = np.linalg.norm(pos - f["reference"][()], axis=1)
+        out["tracking_error_m"] = {"rms": float(np.sqrt(np.mean(err ** 2))), "max": float(err.max())}
+    return out
+
+
+ROLLOUT_SCHEMA = register_schema(
+    Schema(name="e2eplan/rollout", version=1, datasets=DATASETS, validate=_validate, summarize=_summarize)
+)
+
+
+def write_rollout(path: str | os.PathLike, rollout: Rollout, *, body_radius: float, config: dict[str, Any],
+                  inputs: dict[str, str | os.PathLike]) -> Path:
+    """Write one episode as schema ``e2eplan/rollout`` (atomic)."""
+    r = rollout
+    with write_artifact(path, ROLLOUT_SCHEMA, config=config, inputs=inputs) as f:
+        for name in ("time", "position", "velocity", "quaternion", "reference"):
+            write_dataset(f, name, np.asarray(getattr(r, name), dtype=np.float64))
+        g = f.create_group("plans")
+        write_dataset(g, "time", r.plan_time.astype(np.float64))
+        write_dataset(g, "latency_ms", r.plan_latency_ms.astype(np.float64))
+        write_dataset(g, "objective", r.plan_objective.astype(np.float64))
+        write_dataset(g, "ok", r.plan_ok.astype(bool))
+        write_dataset(g, "reason", np.array(r.plan_reason, dtype=h5py.string_dtype()).reshape(-1))
+        write_dataset(g, "action", np.array(r.plan_action, dtype=h5py.string_dtype()).reshape(-1))
+        write_dataset(g, "coeffs", r.plan_coeffs.astype(np.float64))
+        write_dataset(g, "durations", r.plan_durations.astype(np.float64))
+        lat = g.create_group("latency")
+        for part, v in sorted(r.plan_parts_ms.items()):
+            write_dataset(lat, part, v.astype(np.float64))
+        f.attrs["world"] = r.world
+        f.attrs["planner"] = r.planner
+        f.attrs["seed"] = np.int64(r.seed)
+        f.attrs["start"] = np.asarray(r.start, dtype=np.float64)
+        f.attrs["goal"] = np.asarray(r.goal, dtype=np.float64)
+        f.attrs["reached"] = bool(r.reached)
+        f.attrs["collided"] = bool(r.collided)
+        f.attrs["flight_time"] = float(r.flight_time)
+        f.attrs["min_clearance"] = float(r.min_clearance)
+        f.attrs["end_reason"] = r.end_reason
+        f.attrs["body_radius"] = float(body_radius)
+        f.attrs["mean_speed"] = float(r.mean_speed)
+    return Path(path)
+
+
+def read_rollout(path: str | os.PathLike) -> Rollout:
+    """Read a rollout artifact back (``wall_s`` empty)."""
+    with open_artifact(path, ROLLOUT_SCHEMA) as f:
+        missing = [n for n in DATASETS if n not in f] + [a for a in ROOT_ATTRS if a not in f.attrs]
+        if missing:
+            raise ArtifactError(f"{path}: missing {missing[0]}")
+        g = f["plans"]
+        P = g["time"].shape[0]
+        K = f["time"].shape[0]
+
+        def strings(name: str) -> list[str]:
+            if name not in g:
+                return [""] * P
+            return [s.decode() if isinstance(s, bytes) else str(s) for s in g[name][()]]
+
+        end = str(f.attrs.get("end_reason", "reached" if f.attrs["reached"] else "collision" if f.attrs["collided"] else "timeout"))
+        if end not in END_REASONS:
+            raise ArtifactError(f"{path}: end_reason {end!r} not one of {END_REASONS}")
+        N = g["coeffs"].shape[1] if "coeffs" in g else 0
+        return Rollout(
+            time=f["time"][()], position=f["position"][()], velocity=f["velocity"][()], quaternion=f["quaternion"][()],
+            reference=f["reference"][()] if "reference" in f else np.full((K, 3), np.nan),
+            plan_time=g["time"][()], plan_latency_ms=g["latency_ms"][()],
+            plan_parts_ms={k: v[()] for k, v in g["latency"].items()} if "latency" in g else {},
+            plan_objective=g["objective"][()], plan_ok=g["ok"][()].astype(bool),
+            plan_reason=strings("reason"), plan_action=strings("action"),
+            plan_coeffs=g["coeffs"][()] if "coeffs" in g else np.zeros((P, 0, 6, 3)),
+            plan_durations=g["durations"][()] if "durations" in g else np.zeros((P, N)),
+            world=str(f.attrs["world"]), planner=str(f.attrs["planner"]), seed=int(f.attrs["seed"]),
+            start=np.asarray(f.attrs["start"], dtype=np.float64), goal=np.asarray(f.attrs["goal"], dtype=np.float64),
+            reached=bool(f.attrs["reached"]), collided=bool(f.attrs["collided"]),
+            flight_time=float(f.attrs["flight_time"]), min_clearance=float(f.attrs["min_clearance"]), end_reason=end,
+        )

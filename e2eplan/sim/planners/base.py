@@ -1,0 +1,189 @@
+"""The planner interface of the closed loop, and the pieces every planner shares.
+
+A planner (:class:`Planner`, structural) is called by :func:`e2eplan.sim.loop.fly` at the
+replanning rate with the newest depth image, the vehicle's state and the global goal, and
+returns a :class:`PlanOutcome`: a world-frame trajectory to track from now, or a failure, with
+the latency of each part of the call. Episode-scoped state (a map) is cleared by ``reset``.
+Frames: everything the loop hands over and takes back is in the world frame; the planning frame
+(DESIGN §2) of a call is ``(state.position, state.yaw)``, and :func:`state_in_planning` and
+:func:`trajectory_from_planning` convert for planners that work in it (the learned ones).
+"""
+
+from __future__ import annotations
+
+import enum
+import time
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from e2eplan.frames import vectors_world_to_planning, world_to_planning, yaw_rotation
+from e2eplan.traj import poly
+
+
+class PlannerKind(str, enum.Enum):
+    """Which planner ``e2eplan fly --planner`` flies (parses straight from the flag)."""
+
+    CLASSICAL = "classical"
+    """Occupancy map fused from the depth images, then the expert's search, corridor and MINCO."""
+    LEARNED = "learned"
+    """The joint (w/ Opt.) model (wired by the bench issue)."""
+    LEARNED_NOOPT = "learned-noopt"
+    """The imitation (w/o Opt.) model (wired by the bench issue)."""
+
+
+PLANNERS = tuple(k.value for k in PlannerKind)
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """What a planner knows of the vehicle at a replan (known localisation; world frame)."""
+
+    time: float
+    """Simulated time, s."""
+    position: np.ndarray
+    """(3,) body centre = camera centre, m."""
+    velocity: np.ndarray
+    """(3,) m/s (simulated)."""
+    acceleration: np.ndarray
+    """(3,) the tracked reference's acceleration, m/s² (the commanded one; a state estimator's
+    accelerometer would give the same up to the tracking error)."""
+    quaternion: np.ndarray
+    """(4,) x, y, z, w body attitude (the depth image was taken at it)."""
+    yaw: float
+    """Heading of the planning frame, rad: as the expert takes it,
+    :func:`e2eplan.frames.heading_of` (velocity, goal − position)."""
+
+    @property
+    def head(self) -> np.ndarray:
+        """(3, 3) rows p, v, a: the start state of a plan."""
+        return np.stack([self.position, self.velocity, self.acceleration])
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A piecewise-quintic trajectory in the world frame that starts at simulated time ``t0``."""
+
+    coeffs: np.ndarray
+    """(N, 6, 3) ascending in local time."""
+    durations: np.ndarray
+    """(N,) s."""
+    t0: float
+    """Simulated time of its start, s."""
+
+    @property
+    def t_end(self) -> float:
+        return float(self.t0 + self.durations.sum())
+
+    def at(self, t: float, deriv: int = 0) -> np.ndarray:
+        """Derivative ``deriv`` (3,) at simulated time t (held at the ends)."""
+        return poly.evaluate(self.coeffs, self.durations, np.array(t - self.t0), deriv)
+
+    def samples(self, t_from: float, dt: float, deriv: int = 0) -> np.ndarray:
+        """(S, 3) derivative ``deriv`` from t_from to the end every dt (the end included)."""
+        t_from = min(max(t_from, self.t0), self.t_end)
+        n = max(1, int(np.ceil((self.t_end - t_from) / dt)))
+        t = np.minimum(t_from + dt * np.arange(n + 1), self.t_end)
+        return poly.evaluate(self.coeffs, self.durations, t - self.t0, deriv)
+
+
+@dataclass
+class PlanOutcome:
+    """What a planner returns for one call."""
+
+    trajectory: Trajectory | None
+    """The new trajectory (world) when ``ok``."""
+    ok: bool
+    """A trajectory was found and passed the planner's own checks."""
+    reason: str | None = None
+    """Why not, when not ok (e.g. one of e2eplan.expert.planner.FAILURE_REASONS)."""
+    objective: float = float("nan")
+    """energy + ρΣT of the trajectory (NaN when none)."""
+    latency_ms: dict[str, float] = field(default_factory=dict)
+    """Wall-clock milliseconds per part of the call, and ``total`` (depth in → trajectory out)."""
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """The interface :func:`e2eplan.sim.loop.fly` flies (structural; see :class:`PlannerBase`)."""
+
+    name: str
+    """Written to the rollout's ``planner`` attribute."""
+    parts: tuple[str, ...]
+    """Names of the latency parts ``plan`` reports (besides ``total``)."""
+
+    def reset(self, world_size: np.ndarray) -> None:
+        """Start an episode in a world of size (W, L, ceiling) (the flight volume; no obstacles)."""
+        ...
+
+    def observe(self, depth: np.ndarray, state: VehicleState) -> None:
+        """A depth image (H, W) m taken between replans (a mapping planner fuses it)."""
+        ...
+
+    def plan(self, depth: np.ndarray, state: VehicleState, goal: np.ndarray) -> PlanOutcome:
+        """Depth (H, W) m (no return = far; never NaN), the state and the global goal (3,) world."""
+        ...
+
+    def trajectory_safe(self, trajectory: Trajectory, t_from: float) -> bool:
+        """Whether the rest of ``trajectory`` from t_from is still safe in what the planner knows."""
+        ...
+
+
+class PlannerBase:
+    """Defaults for the optional parts of :class:`Planner`: nothing to reset or fuse, and no map to
+    check a kept trajectory against (it is kept while it lasts)."""
+
+    name = "planner"
+    parts: tuple[str, ...] = ()
+
+    def reset(self, world_size: np.ndarray) -> None:
+        pass
+
+    def observe(self, depth: np.ndarray, state: VehicleState) -> None:
+        pass
+
+    def trajectory_safe(self, trajectory: Trajectory, t_from: float) -> bool:
+        return t_from < trajectory.t_end
+
+
+class Stopwatch:
+    """Accumulates wall-clock milliseconds per part: ``with watch("search"): ...``."""
+
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+        self._t0 = time.perf_counter()
+
+    def add(self, part: str, seconds: float) -> None:
+        self.ms[part] = self.ms.get(part, 0.0) + 1e3 * seconds
+
+    def total(self) -> dict[str, float]:
+        """The parts and ``total`` since construction."""
+        return {**self.ms, "total": 1e3 * (time.perf_counter() - self._t0)}
+
+
+def local_goal(position: np.ndarray, goal: np.ndarray, horizon: float) -> tuple[np.ndarray, bool]:
+    """The local goal at distance ``horizon`` towards ``goal`` (the expert's rule, DESIGN §4), and
+    whether it is the global goal itself (within the horizon)."""
+    d = np.asarray(goal, dtype=np.float64) - position
+    dist = float(np.linalg.norm(d))
+    if dist <= horizon:
+        return np.asarray(goal, dtype=np.float64).copy(), True
+    return position + horizon * d / dist, False
+
+
+def state_in_planning(state: VehicleState, goal_world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """velocity, acceleration and goal (3,) each in the call's planning frame (state.position, state.yaw)."""
+    v = vectors_world_to_planning(state.velocity[None], state.yaw)[0]
+    a = vectors_world_to_planning(state.acceleration[None], state.yaw)[0]
+    g = world_to_planning(np.asarray(goal_world, dtype=np.float64)[None], state.position, state.yaw)[0]
+    return v, a, g
+
+
+def trajectory_from_planning(coeffs_plan: np.ndarray, durations: np.ndarray, state: VehicleState) -> Trajectory:
+    """A planning-frame trajectory (N, 6, 3) → the world-frame :class:`Trajectory` starting now:
+    every coefficient vector rotated by the frame's yaw, the origin added to the constant term."""
+    R = yaw_rotation(state.yaw)
+    c = np.einsum("ij,nkj->nki", R, np.asarray(coeffs_plan, dtype=np.float64))
+    c[:, 0, :] += state.position
+    return Trajectory(coeffs=c, durations=np.asarray(durations, dtype=np.float64).copy(), t0=float(state.time))

@@ -1,0 +1,117 @@
+"""The classical planner: a map fused from the depth images, then the expert's search, corridor
+and MINCO — the mapping pipeline the paper argues against (DESIGN §9).
+
+One call (:meth:`ClassicalPlanner.plan`), parts timed separately:
+
+- ``map``: fuse the depth image into the :class:`~e2eplan.sim.planners.voxel_map.VoxelMap`
+  (ray-cast clearing, incremental inflation by the drone radius);
+- ``search``, ``corridor``: :func:`e2eplan.expert.planner.corridor_problem` on the map's grid
+  (goal pushing, A*, shortening, boxes, constraint points' boxes) towards the local goal at the
+  horizon (the expert's rule), without the exact-geometry check the expert has (no ground truth);
+- ``optimisation``: :func:`e2eplan.opt.plan_in_cubes` with the expert's solver options;
+- ``verification``: converged; the dynamic limits at dense samples
+  (:func:`e2eplan.expert.verify.limit_violation`, the expert's tolerance); every sample
+  ``check_dt`` apart (but those within two cells of the start) in an unblocked map cell (``collision``).
+
+Search, corridor and solver settings are ``record_experts``' (the same planner as the expert's,
+on a map instead of the world); the map's are ``sim.classical``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from e2eplan.expert.config import RecordExpertsConfig
+from e2eplan.expert.planner import PlannerSettings, corridor_problem
+from e2eplan.expert.verify import dense_samples, limit_violation
+from e2eplan.render.camera import Camera
+from e2eplan.sim.config import ClassicalConfig
+from e2eplan.sim.planners.base import PlanOutcome, PlannerBase, Stopwatch, Trajectory, VehicleState, local_goal
+from e2eplan.sim.planners.voxel_map import VoxelMap
+
+PARTS = ("map", "search", "corridor", "optimisation", "verification")
+"""Latency parts of a classical call, in pipeline order."""
+
+
+class ClassicalPlanner(PlannerBase):
+    """Map → search → corridor → MINCO (see the module docstring)."""
+
+    name = "classical"
+    parts = PARTS
+
+    def __init__(self, settings: PlannerSettings, expert: RecordExpertsConfig, config: ClassicalConfig,
+                 camera: Camera) -> None:
+        self.settings = settings
+        self.expert = expert
+        self.config = config
+        self.camera = camera
+        self.map: VoxelMap | None = None
+
+    def reset(self, world_size: np.ndarray) -> None:
+        c = self.config
+        self.map = VoxelMap(world_size, c.resolution, self.settings.drone_radius, c.margin, self.camera,
+                            max_range=c.max_range, pixel_stride=c.pixel_stride,
+                            log_odds=(c.log_odds_hit, c.log_odds_miss, c.log_odds_min, c.log_odds_max))
+
+    def _map(self) -> VoxelMap:
+        if self.map is None:
+            raise RuntimeError("ClassicalPlanner.reset(world_size) must be called before use")
+        return self.map
+
+    def observe(self, depth: np.ndarray, state: VehicleState) -> None:
+        self._map().fuse(depth, state.position, state.quaternion)
+
+    def trajectory_safe(self, trajectory: Trajectory, t_from: float) -> bool:
+        if t_from >= trajectory.t_end:
+            return False
+        return not self._map().any_blocked(trajectory.samples(t_from, self.config.check_dt))
+
+    def plan(self, depth: np.ndarray, state: VehicleState, goal: np.ndarray) -> PlanOutcome:
+        from e2eplan.opt import plan_in_cubes
+
+        watch = Stopwatch()
+        vmap = self._map()
+        t = time.perf_counter()
+        vmap.fuse(depth, state.position, state.quaternion)
+        watch.add("map", time.perf_counter() - t)
+        st = self.settings
+        target, _ = local_goal(state.position, goal, st.horizon)
+        seconds: dict[str, float] = {}
+        problem = corridor_problem(None, vmap.grid, self.expert, st, state.position, target, seconds)
+        for part, s in seconds.items():
+            watch.add(part, s)
+        if isinstance(problem, str):
+            return PlanOutcome(None, False, problem, latency_ms=watch.total())
+        t = time.perf_counter()
+        head = state.head
+        tail = np.zeros((3, 3))
+        tail[0] = problem.goal
+        plan = plan_in_cubes(head, tail, problem.centers, problem.halves, st.limits, rho=st.rho,
+                             options=self.expert.solver, pieces=st.pieces)
+        watch.add("optimisation", time.perf_counter() - t)
+        t = time.perf_counter()
+        reason = None
+        if not plan.converged or not (np.all(np.isfinite(plan.coeffs)) and np.all(plan.T > 0)):
+            reason = "not_converged"
+        elif self.expert.strict_corridor and not plan.feasible:
+            reason = "infeasible"
+        else:
+            vel = dense_samples(plan.coeffs, plan.T, self.expert.verify_samples, 1)
+            acc = dense_samples(plan.coeffs, plan.T, self.expert.verify_samples, 2)
+            if limit_violation(vel, acc, st.limits) > self.expert.limit_tol:
+                reason = "limits"
+        traj = Trajectory(coeffs=plan.coeffs, durations=plan.T, t0=float(state.time))
+        if reason is None:
+            pts = traj.samples(state.time, self.config.check_dt)
+            # the start may lie in a blocked cell (corridor_problem then starts from a free cell
+            # within two cells): samples that close to it are not checked
+            away = np.linalg.norm(pts - state.position, axis=1) > 2.0 * vmap.resolution
+            if vmap.any_blocked(pts[away]):
+                reason = "collision"
+        watch.add("verification", time.perf_counter() - t)
+        if reason is not None:
+            return PlanOutcome(None, False, reason, latency_ms=watch.total())
+        objective = float(plan.energy) + st.rho * float(plan.T.sum())
+        return PlanOutcome(traj, True, None, objective=float(objective), latency_ms=watch.total())

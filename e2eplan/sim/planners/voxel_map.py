@@ -1,0 +1,242 @@
+"""A voxel occupancy map fused from depth images, with ray-cast free-space clearing, and its
+inflated view: the search grid (:class:`e2eplan.expert.grid.OccupancyGrid`) of the classical planner.
+
+Voxels of edge ``resolution`` tile the flight volume [0, W] × [0, L] × [0, ceiling] from the origin
+like the expert's grid. Each voxel holds a log-odds of occupancy (0 = unknown, > 0 occupied).
+Fusing one image: every used pixel's ray (camera centre → its return) is traversed voxel by voxel
+(3D DDA, Amanatides & Woo); the voxel of a return within ``max_range`` gets +log_odds_hit, every
+voxel crossed before it −log_odds_miss, each voxel at most once per image with a hit winning over a
+miss (as OctoMap does per scan); a pixel without a return (depth = far) or beyond max_range clears
+up to max_range. Values are clamped to [log_odds_min, log_odds_max]. Unknown space is free for the
+planner (optimistic, as EGO-Planner and Fast-Planner do; the camera looks where the drone goes).
+
+Inflation is incremental: ``count[c]`` is the number of occupied voxels whose centre lies within
+``inflation`` = drone_radius + margin + √3·resolution of the centre of cell c; when a voxel flips
+state the counts of its ball change by ±1. A search cell is **blocked** when its count is positive
+or it is statically blocked: closer than drone_radius + √3/2·resolution + margin to the ground or
+the ceiling (their exact planes), or sticking out of the map. Every point of an unblocked cell then
+keeps drone_radius + margin from every observed surface point (up to the voxel quantisation).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from e2eplan.expert.grid import OccupancyGrid, free_threshold
+from e2eplan.render.camera import Camera, optical_to_world
+
+
+@njit(cache=True, nogil=True)
+def _traverse(grid_origin, res, shape, a, b, mark, stamp_free, stamp_hit, touched, n_touched):
+    """Mark (free) the voxels the segment a → b crosses, the voxel of b excluded; returns n_touched."""
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    ix = int(math.floor((a[0] - grid_origin[0]) / res))
+    iy = int(math.floor((a[1] - grid_origin[1]) / res))
+    iz = int(math.floor((a[2] - grid_origin[2]) / res))
+    ex = int(math.floor((b[0] - grid_origin[0]) / res))
+    ey = int(math.floor((b[1] - grid_origin[1]) / res))
+    ez = int(math.floor((b[2] - grid_origin[2]) / res))
+    d0, d1, d2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    step = np.empty(3, np.int64)
+    tmax = np.empty(3)
+    tdelta = np.empty(3)
+    idx = (ix, iy, iz)
+    dd = (d0, d1, d2)
+    for k in range(3):
+        d = dd[k]
+        if d > 0:
+            step[k] = 1
+            tmax[k] = ((idx[k] + 1) * res + grid_origin[k] - a[k]) / d
+            tdelta[k] = res / d
+        elif d < 0:
+            step[k] = -1
+            tmax[k] = (idx[k] * res + grid_origin[k] - a[k]) / d
+            tdelta[k] = -res / d
+        else:
+            step[k] = 0
+            tmax[k] = np.inf
+            tdelta[k] = np.inf
+    max_steps = abs(ex - ix) + abs(ey - iy) + abs(ez - iz)
+    for _ in range(max_steps + 1):
+        if ix == ex and iy == ey and iz == ez:
+            break
+        if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
+            m = mark[ix, iy, iz]
+            if m != stamp_free and m != stamp_hit:
+                mark[ix, iy, iz] = stamp_free
+                touched[n_touched, 0] = ix
+                touched[n_touched, 1] = iy
+                touched[n_touched, 2] = iz
+                n_touched += 1
+        if tmax[0] < tmax[1]:
+            if tmax[0] < tmax[2]:
+                ix += step[0]
+                tmax[0] += tdelta[0]
+            else:
+                iz += step[2]
+                tmax[2] += tdelta[2]
+        else:
+            if tmax[1] < tmax[2]:
+                iy += step[1]
+                tmax[1] += tdelta[1]
+            else:
+                iz += step[2]
+                tmax[2] += tdelta[2]
+    return n_touched
+
+
+@njit(cache=True, nogil=True)
+def _fuse(logodds, mark, count, blocked, static, ball, cam, dirs, rng, hit_ok, grid_origin, res, scan,
+          l_hit, l_miss, l_min, l_max, touched):
+    """Fuse R rays: cam (3,), unit dirs (R, 3), range (R,) to the end point, hit_ok (R,) whether the
+    end is a return. Returns the number of voxels that flipped state."""
+    shape = np.array(logodds.shape, np.int64)
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    stamp_free = 2 * scan
+    stamp_hit = 2 * scan + 1
+    n = 0
+    end = np.empty(3)
+    for r in range(dirs.shape[0]):  # hits first, so that a hit wins over a miss in the same image
+        if not hit_ok[r]:
+            continue
+        for k in range(3):
+            end[k] = cam[k] + dirs[r, k] * rng[r]
+        ix = int(math.floor((end[0] - grid_origin[0]) / res))
+        iy = int(math.floor((end[1] - grid_origin[1]) / res))
+        iz = int(math.floor((end[2] - grid_origin[2]) / res))
+        if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz and mark[ix, iy, iz] != stamp_hit:
+            mark[ix, iy, iz] = stamp_hit
+            touched[n, 0] = ix
+            touched[n, 1] = iy
+            touched[n, 2] = iz
+            n += 1
+    for r in range(dirs.shape[0]):
+        for k in range(3):
+            end[k] = cam[k] + dirs[r, k] * rng[r]
+        n = _traverse(grid_origin, res, shape, cam, end, mark, stamp_free, stamp_hit, touched, n)
+        if not hit_ok[r]:  # clear the end voxel too
+            ix = int(math.floor((end[0] - grid_origin[0]) / res))
+            iy = int(math.floor((end[1] - grid_origin[1]) / res))
+            iz = int(math.floor((end[2] - grid_origin[2]) / res))
+            if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
+                m = mark[ix, iy, iz]
+                if m != stamp_free and m != stamp_hit:
+                    mark[ix, iy, iz] = stamp_free
+                    touched[n, 0] = ix
+                    touched[n, 1] = iy
+                    touched[n, 2] = iz
+                    n += 1
+    flips = 0
+    for t in range(n):
+        ix, iy, iz = touched[t, 0], touched[t, 1], touched[t, 2]
+        old = logodds[ix, iy, iz]
+        if mark[ix, iy, iz] == stamp_hit:
+            new = min(old + l_hit, l_max)
+        else:
+            new = max(old - l_miss, l_min)
+        logodds[ix, iy, iz] = new
+        was, now = old > 0.0, new > 0.0
+        if was != now:
+            flips += 1
+            delta = 1 if now else -1
+            for b in range(ball.shape[0]):
+                jx, jy, jz = ix + ball[b, 0], iy + ball[b, 1], iz + ball[b, 2]
+                if 0 <= jx < nx and 0 <= jy < ny and 0 <= jz < nz:
+                    c = count[jx, jy, jz] + delta
+                    count[jx, jy, jz] = c
+                    blocked[jx, jy, jz] = static[jx, jy, jz] or c > 0
+    return flips
+
+
+@njit(cache=True, nogil=True)
+def _any_blocked(blocked, points, grid_origin, res):
+    nx, ny, nz = blocked.shape
+    for i in range(points.shape[0]):
+        ix = int(math.floor((points[i, 0] - grid_origin[0]) / res))
+        iy = int(math.floor((points[i, 1] - grid_origin[1]) / res))
+        iz = int(math.floor((points[i, 2] - grid_origin[2]) / res))
+        if not (0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz):
+            return True
+        if blocked[ix, iy, iz]:
+            return True
+    return False
+
+
+def ball_offsets(radius_cells: float) -> np.ndarray:
+    """(K, 3) int64 integer offsets d with ‖d‖ < radius_cells (the inflation ball, in cells)."""
+    r = int(math.ceil(radius_cells))
+    g = np.arange(-r, r + 1)
+    d = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    return np.ascontiguousarray(d[np.linalg.norm(d, axis=1) < radius_cells], dtype=np.int64)
+
+
+class VoxelMap:
+    """The map of one episode (see the module docstring)."""
+
+    def __init__(self, world_size: np.ndarray, resolution: float, drone_radius: float, margin: float, camera: Camera,
+                 *, max_range: float, pixel_stride: int, log_odds: tuple[float, float, float, float]) -> None:
+        size = np.asarray(world_size, dtype=np.float64).reshape(3)
+        self.size = size
+        self.resolution = float(resolution)
+        self.camera = camera
+        self.max_range = float(max_range)
+        self.l_hit, self.l_miss, self.l_min, self.l_max = (float(v) for v in log_odds)
+        shape = tuple(int(math.ceil(s / resolution - 1e-9)) for s in size)
+        self.origin = np.zeros(3)
+        self.inflation = float(drone_radius) + float(margin) + math.sqrt(3.0) * self.resolution
+        """Centre distance (m) within which an occupied voxel blocks a search cell."""
+        self.threshold = free_threshold(drone_radius, resolution, margin)
+        centres = [(np.arange(n) + 0.5) * resolution for n in shape]
+        static = np.zeros(shape, dtype=np.bool_)
+        z = centres[2]
+        static[:, :, (z < self.threshold) | (z > size[2] - self.threshold)] = True
+        for axis in (0, 1):
+            beyond = (np.arange(shape[axis]) + 1) * resolution > size[axis] + 1e-9
+            sl: list = [slice(None)] * 3
+            sl[axis] = beyond
+            static[tuple(sl)] = True
+        self.static = static
+        self.blocked = static.copy()
+        self.logodds = np.zeros(shape, dtype=np.float32)
+        self.count = np.zeros(shape, dtype=np.int32)
+        self.mark = np.zeros(shape, dtype=np.int32)
+        self.ball = ball_offsets(self.inflation / self.resolution)
+        self.scan = 0
+        stride = int(pixel_stride)
+        rays = camera.pixel_rays_optical()[stride // 2::stride, stride // 2::stride]  # (h, w, 3), z = 1
+        self._pix = (slice(stride // 2, None, stride), slice(stride // 2, None, stride))
+        self._rays_optical = rays.reshape(-1, 3)
+        self._ray_norm = np.linalg.norm(self._rays_optical, axis=1)  # range = depth · norm
+        cells_per_ray = int(math.ceil(3 * self.max_range / resolution)) + 4
+        self._touched = np.empty((self._rays_optical.shape[0] * cells_per_ray + 16, 3), dtype=np.int64)
+
+    @property
+    def grid(self) -> OccupancyGrid:
+        """The search grid: ``occ`` is the live blocked array (no copy)."""
+        return OccupancyGrid(occ=self.blocked, resolution=self.resolution, threshold=self.threshold, origin=self.origin)
+
+    @property
+    def occupied(self) -> np.ndarray:
+        """(nx, ny, nz) bool voxels whose log-odds is positive."""
+        return self.logodds > 0.0
+
+    def fuse(self, depth: np.ndarray, position_world: np.ndarray, quaternion_xyzw: np.ndarray) -> int:
+        """Fuse one depth image (H, W) m taken at the body pose; NaN/inf/≤0 pixels are no return.
+        Returns the number of voxels that changed state."""
+        d = self.camera.sanitize_depth(depth)[self._pix].reshape(-1).astype(np.float64)
+        rng = d * self._ray_norm
+        hit = (d < self.camera.far * (1.0 - 1e-6)) & (rng <= self.max_range)
+        rng = np.minimum(rng, self.max_range)
+        dirs = (self._rays_optical / self._ray_norm[:, None]) @ optical_to_world(quaternion_xyzw).T
+        self.scan += 1
+        return int(_fuse(self.logodds, self.mark, self.count, self.blocked, self.static, self.ball,
+                         np.asarray(position_world, dtype=np.float64), np.ascontiguousarray(dirs), rng, hit,
+                         self.origin, self.resolution, self.scan, self.l_hit, self.l_miss, self.l_min, self.l_max,
+                         self._touched))
+
+    def any_blocked(self, points_world: np.ndarray) -> bool:
+        """Whether any point (P, 3) lies in a blocked cell (or outside the map)."""
+        return bool(_any_blocked(self.blocked, np.ascontiguousarray(points_world, dtype=np.float64), self.origin, self.resolution))

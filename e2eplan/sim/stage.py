@@ -1,0 +1,64 @@
+"""``e2eplan fly``: ``main(params, worlds, world, planner, seed, out, ...)`` flies one episode and
+writes it as schema ``e2eplan/rollout`` (and optionally a PNG of the flown path)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from e2eplan.config import Params, stage_config
+from e2eplan.errors import ConfigError, E2eplanError
+from e2eplan.sim.loop import fly, fly_settings
+from e2eplan.sim.planners.base import PLANNERS, Planner, PlannerKind
+from e2eplan.world.io import WorldRecord, read_worlds
+
+
+def find_world(worlds: str | os.PathLike, name: str) -> WorldRecord:
+    """The named world of a worlds file (one-line error naming the first few there)."""
+    records = read_worlds(worlds)
+    for rec in records:
+        if rec.name == name:
+            return rec
+    shown = ", ".join(r.name for r in records[:5]) + (", …" if len(records) > 5 else "")
+    raise E2eplanError(f"{worlds}: no world named {name!r} (there: {shown})")
+
+
+def make_planner(kind: str | PlannerKind, params: Params, model: str | os.PathLike | None = None) -> Planner:
+    """The planner to fly: 'classical' here; the learned ones are wired by the benchmark's package."""
+    try:
+        kind = PlannerKind(kind)
+    except ValueError:
+        raise ConfigError(f"unknown planner {kind!r} (choose from {', '.join(PLANNERS)})") from None
+    if kind is PlannerKind.CLASSICAL:
+        from e2eplan.expert.stage import settings_of
+        from e2eplan.sim.planners.classical import ClassicalPlanner
+
+        return ClassicalPlanner(settings_of(params), params.record_experts, params.sim.classical, params.common.camera)
+    try:
+        from e2eplan.sim.planners.learned import learned_planner  # provided with the model package
+    except ImportError:
+        raise E2eplanError(f"planner {kind.value!r} needs the learned-planner wrapper "
+                           "(e2eplan.sim.planners.learned), which this build does not have yet") from None
+    if model is None:
+        raise ConfigError(f"planner {kind.value!r} needs --model model.h5")
+    return learned_planner(kind, params, model)
+
+
+def main(params: Params, worlds: str | os.PathLike, world: str, planner: str, seed: int, out: str | os.PathLike,
+         *, model: str | os.PathLike | None = None, png: str | os.PathLike | None = None) -> Path:
+    """Fly one episode of ``planner`` in world ``world`` from episode seed ``seed``; write ``out``."""
+    from e2eplan.sim.io import write_rollout
+
+    rec = find_world(worlds, world)
+    pl = make_planner(planner, params, model)
+    rollout = fly(rec.world, pl, seed, fly_settings(params), world_name=rec.name)
+    inputs: dict[str, str | os.PathLike] = {"worlds": worlds}
+    if model is not None:
+        inputs["model"] = model
+    out = write_rollout(out, rollout, body_radius=params.sim.quadrotor.body_radius,
+                        config=stage_config(params, "common", "record_experts", "sim"), inputs=inputs)
+    if png is not None:
+        from e2eplan.sim.plot import save_rollout_png
+
+        save_rollout_png(rollout, rec.world, png, drone_radius=params.common.drone_radius)
+    return out
