@@ -157,6 +157,84 @@ def stopping_trajectory(head: np.ndarray, t0: float, brake_acc: float) -> Trajec
     return Trajectory(coeffs=coeffs, durations=np.array([T]), t0=float(t0))
 
 
+class Tracker:
+    """The control step of the loop: commanded yaw (rate-limited towards the heading of the
+    reference velocity, else of ``heading_fallback``) and the SE(3) controller → rotor thrusts."""
+
+    def __init__(self, sim: SimConfig, yaw: float, A: np.ndarray) -> None:
+        self.controller = GeometricController(sim.quadrotor, sim.controller)
+        self.A_inv = np.linalg.inv(A)
+        self.rotor_max = sim.quadrotor.rotor_thrust_max
+        self.yaw = float(yaw)
+        self.dt = sim.steps_per(sim.control_rate) / sim.physics_rate
+        self.yaw_step = sim.controller.yaw_rate_max * self.dt
+
+    def __call__(self, t: float, state, traj: Trajectory, heading_fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """→ rotor thrusts (4,) and the reference position (3,) at time t."""
+        pr, vr, ar, jr = traj.derivatives(t)
+        target = heading_of(vr, heading_fallback)
+        dyaw = float(np.clip(wrap_angle(target - self.yaw), -self.yaw_step, self.yaw_step))
+        self.yaw = wrap_angle(self.yaw + dyaw)
+        ref = Reference(position=pr, velocity=vr, acceleration=ar, jerk=jr, yaw=self.yaw, yaw_rate=dyaw / self.dt)
+        cmd = self.controller(state.position, state.velocity, state.rotation, state.omega_body, ref)
+        return mix(cmd.thrust, cmd.torque, self.A_inv, self.rotor_max), pr
+
+
+@dataclass
+class TrackResult:
+    """A reference flown open-loop (no planner, no camera): physics and control alone."""
+
+    time: np.ndarray
+    """(K,) s, every physics step."""
+    position: np.ndarray
+    """(K, 3)."""
+    reference: np.ndarray
+    """(K, 3) reference position at the same times."""
+    yaw: np.ndarray
+    """(K,) the body's heading (rad), atan2 of body x's horizontal part."""
+    wall_s: float
+    """Wall-clock seconds of the physics and control steps."""
+
+    @property
+    def error(self) -> np.ndarray:
+        """(K,) ‖position − reference‖, m."""
+        return np.linalg.norm(self.position - self.reference, axis=1)
+
+
+def track(traj: Trajectory, sim: SimConfig, *, duration: float | None = None, yaw: float | None = None) -> TrackResult:
+    """Fly ``traj`` (starting at rest-or-moving at its start state) for ``duration`` s (default: to
+    its end) with the loop's controller and yaw command; the heading fallback is the current yaw."""
+    from e2eplan.sim.quadrotor import Quadrotor
+
+    duration = traj.t_end - traj.t0 if duration is None else duration
+    p0, v0, a0 = traj.derivatives(traj.t0, 3)
+    yaw0 = heading_of(v0, np.array([1.0, 0.0, 0.0])) if yaw is None else yaw
+    n = int(round(duration * sim.physics_rate))
+    n_ctrl = sim.steps_per(sim.control_rate)
+    dt = 1.0 / sim.physics_rate
+    out_p, out_r, out_y = np.empty((n + 1, 3)), np.empty((n + 1, 3)), np.empty(n + 1)
+    with Quadrotor(sim.quadrotor, sim.physics_rate) as quad:
+        from e2eplan.frames import flatness_quaternion
+
+        quad.reset(p0, flatness_quaternion(a0, yaw0), v0)
+        tracker = Tracker(sim, yaw0, quad.A)
+        rotors = None
+        t_wall = time.perf_counter()
+        for k in range(n + 1):
+            t = traj.t0 + k * dt
+            state = quad.state()
+            if k % n_ctrl == 0:
+                heading = state.rotation[:, 0]
+                rotors, _ = tracker(t, state, traj, heading)
+            out_p[k] = state.position
+            out_r[k] = traj.at(t)
+            out_y[k] = math.atan2(state.rotation[1, 0], state.rotation[0, 0])
+            if k < n:
+                quad.step(rotors, state)
+        wall = time.perf_counter() - t_wall
+    return TrackResult(time=traj.t0 + dt * np.arange(n + 1), position=out_p, reference=out_r, yaw=out_y, wall_s=wall)
+
+
 def _noisy(depth: np.ndarray, camera: Camera, rng: np.random.Generator, noise_std: float, dropout: float) -> np.ndarray:
     """Depth noise N(0, (noise_std·z²)²) on returns, NaN dropout, then NaN/inf → no return (far)."""
     d = depth.astype(np.float64)
@@ -196,8 +274,6 @@ def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, wor
     n_ctrl, n_cam, n_log = sim.steps_per(sim.control_rate), sim.steps_per(sim.camera.rate), sim.steps_per(sim.log_rate)
     n_plan = sim.steps_per(sim.replan_rate)
     max_steps = int(round(sim.time_limit * sim.physics_rate))
-    controller = GeometricController(qp, sim.controller)
-    A_inv = None
     wall = {"physics": 0.0, "control": 0.0, "render": 0.0, "plan": 0.0, "contact": 0.0}
 
     yaw = heading_of(np.zeros(3), goal - start)
@@ -217,7 +293,7 @@ def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, wor
     quad = Quadrotor(qp, sim.physics_rate)
     renderer = make_renderer(sim.camera.renderer, world, cam)
     try:
-        A_inv = np.linalg.inv(quad.A)
+        tracker = Tracker(sim, yaw, quad.A)
         quad.reset(start, yaw_quaternion(yaw))
         for k in range(max_steps + 1):
             t = k * dt
@@ -289,15 +365,7 @@ def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, wor
             # ---- control
             if k % n_ctrl == 0:
                 t0 = time.perf_counter()
-                pr, vr = traj.at(t), traj.at(t, 1)
-                target = heading_of(vr, goal - p)
-                step = sim.controller.yaw_rate_max * n_ctrl * dt
-                dyaw = float(np.clip(wrap_angle(target - yaw), -step, step))
-                yaw = wrap_angle(yaw + dyaw)
-                ref = Reference(position=pr, velocity=vr, acceleration=traj.at(t, 2), jerk=traj.at(t, 3), yaw=yaw,
-                                yaw_rate=dyaw / (n_ctrl * dt))
-                cmd = controller(p, state.velocity, state.rotation, state.omega_body, ref)
-                rotors = mix(cmd.thrust, cmd.torque, A_inv, qp.rotor_thrust_max)
+                rotors, _ = tracker(t, state, traj, goal - p)
                 wall["control"] += time.perf_counter() - t0
             t0 = time.perf_counter()
             quad.step(rotors, state)

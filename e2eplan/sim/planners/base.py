@@ -80,6 +80,17 @@ class Trajectory:
         """Derivative ``deriv`` (3,) at simulated time t (held at the ends)."""
         return poly.evaluate(self.coeffs, self.durations, np.array(t - self.t0), deriv)
 
+    def derivatives(self, t: float, count: int = 4) -> np.ndarray:
+        """(count, 3) position, velocity, … (derivatives 0..count−1) at simulated time t, in one
+        evaluation (the controller's hot path; held at the ends like :meth:`at`)."""
+        piece, tl = poly.locate(self.durations, np.array(t - self.t0))
+        pw = poly.powers(tl)
+        c = self.coeffs[int(piece)]
+        out = np.empty((count, 3))
+        for k in range(count):
+            out[k] = (pw[: poly.NCOEF - k] * poly.FALLING[k, k:]) @ c[k:]
+        return out
+
     def samples(self, t_from: float, dt: float, deriv: int = 0) -> np.ndarray:
         """(S, 3) derivative ``deriv`` from t_from to the end every dt (the end included)."""
         t_from = min(max(t_from, self.t0), self.t_end)

@@ -11,7 +11,10 @@ One call (:meth:`ClassicalPlanner.plan`), parts timed separately:
 - ``optimisation``: :func:`e2eplan.opt.plan_in_cubes` with the expert's solver options;
 - ``verification``: converged; the dynamic limits at dense samples
   (:func:`e2eplan.expert.verify.limit_violation`, the expert's tolerance); every sample
-  ``check_dt`` apart (but those within two cells of the start) in an unblocked map cell (``collision``).
+  ``check_dt`` apart (but those within two voxels of the start, which may lie in a blocked cell)
+  at least drone_radius + margin from every observed surface point, the ground and the ceiling
+  (``collision``; :meth:`~e2eplan.sim.planners.voxel_map.VoxelMap.points_clear` — less conservative
+  than the search grid's inflation, which also covers the cell's own extent).
 
 Search, corridor and solver settings are ``record_experts``' (the same planner as the expert's,
 on a map instead of the world); the map's are ``sim.classical``.
@@ -66,7 +69,14 @@ class ClassicalPlanner(PlannerBase):
     def trajectory_safe(self, trajectory: Trajectory, t_from: float) -> bool:
         if t_from >= trajectory.t_end:
             return False
-        return not self._map().any_blocked(trajectory.samples(t_from, self.config.check_dt))
+        return self._clear(trajectory.samples(t_from, self.config.check_dt), trajectory.at(t_from))
+
+    def _clear(self, points: np.ndarray, start: np.ndarray) -> bool:
+        """The map check of trajectory samples (P, 3): those farther than two voxels from ``start``
+        keep drone_radius + margin from everything observed (:meth:`VoxelMap.points_clear`)."""
+        vmap = self._map()
+        away = np.linalg.norm(points - start, axis=1) > 2.0 * vmap.resolution
+        return vmap.points_clear(points[away], self.settings.drone_radius + self.config.margin)
 
     def plan(self, depth: np.ndarray, state: VehicleState, goal: np.ndarray) -> PlanOutcome:
         from e2eplan.opt import plan_in_cubes
@@ -103,13 +113,8 @@ class ClassicalPlanner(PlannerBase):
             if limit_violation(vel, acc, st.limits) > self.expert.limit_tol:
                 reason = "limits"
         traj = Trajectory(coeffs=plan.coeffs, durations=plan.T, t0=float(state.time))
-        if reason is None:
-            pts = traj.samples(state.time, self.config.check_dt)
-            # the start may lie in a blocked cell (corridor_problem then starts from a free cell
-            # within two cells): samples that close to it are not checked
-            away = np.linalg.norm(pts - state.position, axis=1) > 2.0 * vmap.resolution
-            if vmap.any_blocked(pts[away]):
-                reason = "collision"
+        if reason is None and not self._clear(traj.samples(state.time, self.config.check_dt), state.position):
+            reason = "collision"
         watch.add("verification", time.perf_counter() - t)
         if reason is not None:
             return PlanOutcome(None, False, reason, latency_ms=watch.total())

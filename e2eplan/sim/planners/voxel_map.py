@@ -165,6 +165,31 @@ def _any_blocked(blocked, points, grid_origin, res):
     return False
 
 
+@njit(cache=True, nogil=True)
+def _min_clearance_sq(logodds, points, grid_origin, res, radius):
+    """min over points (P, 3) of the squared distance to the centre of an occupied voxel, searched
+    within ``radius`` (m) of each point; radius² when none is that close."""
+    nx, ny, nz = logodds.shape
+    r = int(math.ceil(radius / res)) + 1
+    best = radius * radius
+    for i in range(points.shape[0]):
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        cx = int(math.floor((px - grid_origin[0]) / res))
+        cy = int(math.floor((py - grid_origin[1]) / res))
+        cz = int(math.floor((pz - grid_origin[2]) / res))
+        for ix in range(max(cx - r, 0), min(cx + r + 1, nx)):
+            dx = grid_origin[0] + (ix + 0.5) * res - px
+            for iy in range(max(cy - r, 0), min(cy + r + 1, ny)):
+                dy = grid_origin[1] + (iy + 0.5) * res - py
+                for iz in range(max(cz - r, 0), min(cz + r + 1, nz)):
+                    if logodds[ix, iy, iz] > 0.0:
+                        dz = grid_origin[2] + (iz + 0.5) * res - pz
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 < best:
+                            best = d2
+    return best
+
+
 def ball_offsets(radius_cells: float) -> np.ndarray:
     """(K, 3) int64 integer offsets d with ‖d‖ < radius_cells (the inflation ball, in cells)."""
     r = int(math.ceil(radius_cells))
@@ -236,6 +261,20 @@ class VoxelMap:
                          np.asarray(position_world, dtype=np.float64), np.ascontiguousarray(dirs), rng, hit,
                          self.origin, self.resolution, self.scan, self.l_hit, self.l_miss, self.l_min, self.l_max,
                          self._touched))
+
+    def points_clear(self, points_world: np.ndarray, clearance: float) -> bool:
+        """Whether every point (P, 3) is inside the flight volume, at least ``clearance`` +
+        √3/2·resolution from every occupied voxel's centre (so ``clearance`` from every observed
+        surface point in it) and ``clearance`` from the ground and the ceiling (exact planes)."""
+        p = np.ascontiguousarray(points_world, dtype=np.float64).reshape(-1, 3)
+        if p.shape[0] == 0:
+            return True
+        if np.any(p[:, :2] < 0.0) or np.any(p[:, :2] > self.size[:2]):
+            return False
+        if np.any(p[:, 2] < clearance) or np.any(p[:, 2] > self.size[2] - clearance):
+            return False
+        radius = float(clearance) + 0.5 * math.sqrt(3.0) * self.resolution
+        return bool(_min_clearance_sq(self.logodds, p, self.origin, self.resolution, radius) >= radius * radius)
 
     def any_blocked(self, points_world: np.ndarray) -> bool:
         """Whether any point (P, 3) lies in a blocked cell (or outside the map)."""

@@ -1,0 +1,64 @@
+"""The PyBullet rigid body and closed-loop tracking: free fall, torques, hover, a MINCO reference at 4 m/s."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from e2eplan.frames import quaternion_to_rotation
+from e2eplan.sim.config import QuadrotorParams, SimConfig
+from e2eplan.sim.loop import hover_trajectory, track
+from e2eplan.sim.quadrotor import Quadrotor
+from e2eplan.traj.flatness import GRAVITY
+
+from sim_cases import minco_reference
+
+pytest.importorskip("pybullet")
+
+TRACK_RMS_M = 0.10
+"""The issue's aim for the RMS tracking error of the 4 m/s reference."""
+
+
+def test_free_fall_and_body_torques():
+    P = QuadrotorParams()
+    with Quadrotor(P, 240.0) as q:
+        q.reset([0, 0, 10.0], [0, 0, 0, 1])
+        for _ in range(240):
+            q.step(np.zeros(4))
+        s = q.state()
+        assert np.allclose(s.velocity, [0, 0, -GRAVITY], atol=1e-9)
+        # a body torque at an arbitrary attitude gives J⁻¹τ in body axes (no damping, world-frame application)
+        quat = np.array([0.2, -0.3, 0.5, 0.8]) / np.linalg.norm([0.2, -0.3, 0.5, 0.8])
+        q.reset([0, 0, 10.0], quat)
+        A_inv = np.linalg.inv(q.A)
+        tau = np.array([0.004, -0.006, 0.001])
+        rotors = A_inv @ np.array([P.mass * GRAVITY, *tau])
+        for _ in range(12):
+            q.step(rotors)
+        s = q.state()
+        expected = tau / np.array(P.inertia) * (12 / 240.0)
+        assert np.allclose(s.omega_body, expected, rtol=2e-2, atol=1e-5), (s.omega_body, expected)
+        assert np.allclose(s.rotation, quaternion_to_rotation(s.quaternion))
+
+
+def test_hover_holds_within_1cm():
+    sim = SimConfig()
+    hover = hover_trajectory(np.array([3.0, 4.0, 2.0]), 0.0, 4.0)
+    out = track(hover, sim, yaw=0.4)
+    assert out.error.max() < 0.01, out.error.max()
+    assert np.allclose(out.yaw[-1], 0.4, atol=1e-3)
+
+
+def test_minco_reference_at_4_m_s_is_tracked():
+    ref = minco_reference(4.0)
+    out = track(ref, SimConfig())
+    v = np.linalg.norm(np.gradient(out.reference, out.time, axis=0), axis=1)
+    assert 3.9 < v.max() < 4.1
+    rms = float(np.sqrt(np.mean(out.error ** 2)))
+    assert rms < TRACK_RMS_M, rms
+    assert out.error.max() < 2 * TRACK_RMS_M
+    # the camera (body x) looks along the velocity at speed
+    fast = v > 2.0
+    heading = np.arctan2(np.gradient(out.reference[:, 1], out.time), np.gradient(out.reference[:, 0], out.time))
+    dyaw = np.angle(np.exp(1j * (out.yaw - heading)))[fast]
+    assert np.abs(dyaw).max() < 0.1
