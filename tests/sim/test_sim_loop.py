@@ -1,0 +1,126 @@
+"""The receding-horizon loop: the classical planner crosses an easy world, a failing planner
+brakes and the episode ends cleanly, NaN depth never reaches a planner, reruns are identical."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from e2eplan.expert.stage import settings_of
+from e2eplan.sim.loop import END_REASONS, endpoints, fly, fly_settings, stopping_trajectory
+from e2eplan.sim.planners.base import PlanOutcome, PlannerBase, Trajectory
+from e2eplan.sim.planners.classical import ClassicalPlanner
+from e2eplan.traj import minco
+
+from sim_cases import easy_world, params
+
+pytest.importorskip("pybullet")
+pytest.importorskip("open3d")
+
+
+def _classical(p):
+    return ClassicalPlanner(settings_of(p), p.record_experts, p.sim.classical, p.common.camera)
+
+
+@pytest.fixture(scope="module")
+def classical_twice():
+    p = params("sim.time_limit=30")
+    s = fly_settings(p)
+    return [fly(easy_world(), _classical(p), 2, s, world_name="easy") for _ in range(2)], s
+
+
+def test_classical_crosses_an_easy_world_without_contact(classical_twice):
+    (r, _), s = classical_twice
+    assert r.end_reason == "reached" and r.reached and not r.collided
+    assert np.linalg.norm(r.position[-1] - r.goal) <= s.sim.goal_tolerance + 0.05
+    assert r.min_clearance >= s.sim.quadrotor.body_radius
+    assert r.plan_ok.mean() > 0.8 and np.all(np.isfinite(r.plan_objective[r.plan_ok]))
+    assert r.mean_speed > 1.0
+    # the episode's endpoints are the expert's rule, a pure function of the seed
+    start, goal = endpoints(easy_world(), 2, s)
+    assert np.allclose(r.start, start) and np.allclose(r.goal, goal)
+    # tracking the replanned references
+    err = np.linalg.norm(r.position - r.reference, axis=1)
+    assert np.sqrt(np.mean(err ** 2)) < 0.05
+
+
+def test_same_seed_same_rollout(classical_twice):
+    (a, b), _ = classical_twice
+    for name in ("time", "position", "velocity", "quaternion", "reference", "plan_time", "plan_objective",
+                 "plan_ok", "plan_coeffs", "plan_durations"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert a.plan_reason == b.plan_reason and a.plan_action == b.plan_action
+    assert (a.flight_time, a.min_clearance, a.end_reason) == (b.flight_time, b.min_clearance, b.end_reason)
+
+
+class Failing(PlannerBase):
+    """Flies a straight trajectory from the first call, then fails every call; the kept trajectory
+    is declared unsafe after ``unsafe_after`` s. Records the depth images it is given."""
+
+    name = "failing"
+    parts = ("work",)
+
+    def __init__(self, first_ok: bool, unsafe_after: float = 2.5) -> None:
+        self.first_ok, self.unsafe_after, self.depths = first_ok, unsafe_after, []
+
+    def reset(self, world_size):
+        self.calls = 0
+
+    def observe(self, depth, state):
+        self.depths.append(depth)
+
+    def plan(self, depth, state, goal):
+        self.depths.append(depth)
+        self.calls += 1
+        if self.first_ok and self.calls == 1:
+            d = goal - state.position
+            tail = np.zeros((3, 3))
+            tail[0] = state.position + 0.8 * d
+            T = np.array([4.0])
+            c = minco.coefficients(state.head, tail, np.zeros((0, 3)), T)
+            return PlanOutcome(Trajectory(c, T, state.time), True, objective=1.0, latency_ms={"work": 0.1, "total": 0.1})
+        return PlanOutcome(None, False, "no_path", latency_ms={"work": 0.1, "total": 0.2})
+
+    def trajectory_safe(self, trajectory, t_from):
+        return t_from < self.unsafe_after
+
+
+def test_failing_planner_brakes_and_the_episode_ends_cleanly():
+    p = params("sim.stall_time=4.5", "sim.camera.dropout=0.3")
+    s = fly_settings(p)
+    pl = Failing(first_ok=True)
+    r = fly(easy_world(), pl, 0, s)
+    assert r.end_reason == "stalled" and not r.collided and not r.reached
+    assert r.plan_action[0] == "new" and "keep" in r.plan_action and r.plan_action[-1] == "brake"
+    first_brake = r.plan_time[r.plan_action.index("brake")]
+    assert 2.5 <= first_brake <= 2.5 + 1.0 / s.sim.replan_rate + 1e-9
+    speed = np.linalg.norm(r.velocity, axis=1)
+    assert speed[r.time < first_brake].max() > 1.0 and speed[-1] < 0.05
+    acc = np.linalg.norm(np.gradient(r.velocity, r.time, axis=0), axis=1)
+    assert acc[r.time > first_brake + 0.1].max() < s.sim.brake_acc * 1.25
+    assert np.isnan(r.plan_objective[~r.plan_ok]).all() and list(r.plan_parts_ms) == ["work"]
+    # dropout gave NaN pixels; the planner only ever saw finite depth in [near, far]
+    cam = s.camera
+    assert len(pl.depths) > 10
+    for d in pl.depths:
+        assert d.shape == cam.shape and np.all(np.isfinite(d)) and d.min() >= cam.near and d.max() <= cam.far
+    assert any((d == cam.far).mean() > 0.25 for d in pl.depths)
+
+
+def test_planner_failing_from_the_start_hovers_then_stops():
+    p = params("sim.stall_time=1.0")
+    r = fly(easy_world(), Failing(first_ok=False), 1, fly_settings(p))
+    assert r.end_reason == "stalled" and r.flight_time == pytest.approx(1.0, abs=1e-9)
+    assert np.linalg.norm(r.position - r.start, axis=1).max() < 0.01
+    assert r.end_reason in END_REASONS
+
+
+def test_stopping_trajectory_stops_at_the_stated_deceleration():
+    head = np.array([[0.0, 0, 2], [3.0, 4.0, 0], [0, 0, 0]])
+    tr = stopping_trajectory(head, 5.0, 4.0)
+    T = tr.durations[0]
+    assert T == pytest.approx(1.5 * 5.0 / 4.0)
+    t = np.linspace(5.0, 5.0 + T, 400)
+    a = np.array([np.linalg.norm(tr.at(x, 2)) for x in t])
+    assert a.max() == pytest.approx(4.0, rel=1e-3)
+    assert np.allclose(tr.at(5.0 + T, 1), 0, atol=1e-9) and np.allclose(tr.at(5.0 + T), [3.0 * T / 2, 4.0 * T / 2, 2.0])

@@ -1,0 +1,116 @@
+"""The classical planner's map: fusion with free-space clearing, incremental inflation, NaN depth,
+the trajectory check, and one plan."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from e2eplan.frames import yaw_quaternion
+from e2eplan.geometry import World, signed_distance
+from e2eplan.render import make_renderer
+from e2eplan.render.camera import Camera
+from e2eplan.sim.planners.base import VehicleState
+from e2eplan.sim.planners.classical import ClassicalPlanner
+from e2eplan.sim.planners.voxel_map import VoxelMap, ball_offsets
+
+from sim_cases import params
+
+pytest.importorskip("open3d")
+
+WORLD = World(np.array([[6.0, 5.0, 0.5, 4.0]]), np.zeros((0, 6)), np.array([12.0, 10.0, 4.0]))
+CAM = Camera()
+POSE = (np.array([2.0, 5.0, 1.5]), yaw_quaternion(0.0))
+
+
+def _map(res=0.15, **kw):
+    return VoxelMap(WORLD.size, res, 0.25, 0.0, CAM, max_range=kw.get("max_range", 10.0),
+                    pixel_stride=kw.get("stride", 2), log_odds=(0.85, 0.4, -2.0, 3.5))
+
+
+def _depth():
+    with make_renderer("open3d", WORLD, CAM) as r:
+        return r.render(*POSE)
+
+
+def test_fusion_marks_the_surface_and_clears_the_space_before_it():
+    m = _map()
+    flips = m.fuse(_depth(), *POSE)
+    occ = np.argwhere(m.occupied)
+    assert flips > 0 and occ.shape[0] > 20
+    centres = m.origin + (occ + 0.5) * m.resolution
+    sd = signed_distance(WORLD, centres, bounds=True)
+    # every occupied voxel contains an observed surface point: its centre is within half a diagonal of it
+    assert np.all(np.abs(sd) <= 0.5 * np.sqrt(3) * m.resolution + 1e-6)
+    # the straight line from the camera to the column is free, the column's inside unknown
+    line = np.stack([np.linspace(2.5, 5.2, 12), np.full(12, 5.0), np.full(12, 1.5)], 1)
+    cells = np.floor(line / m.resolution).astype(int)
+    assert np.all(m.logodds[cells[:, 0], cells[:, 1], cells[:, 2]] < 0)
+    inside = (np.array([6.0, 5.0, 1.5]) / m.resolution).astype(int)
+    assert m.logodds[tuple(inside)] == 0
+
+
+def test_incremental_inflation_equals_brute_force():
+    m = _map(res=0.25)
+    m.fuse(_depth(), *POSE)
+    # look again from elsewhere: voxels flip both ways
+    m.fuse(_depth() * 0 + CAM.far, *POSE)  # no return anywhere: clears what the first image marked
+    m.fuse(_depth(), *POSE)
+    occ = m.logodds > 0
+    ball = ball_offsets(m.inflation / m.resolution)
+    ref = np.zeros(occ.shape, np.int64)
+    for i, j, k in np.argwhere(occ):
+        for d in ball:
+            a, b, c = i + d[0], j + d[1], k + d[2]
+            if 0 <= a < occ.shape[0] and 0 <= b < occ.shape[1] and 0 <= c < occ.shape[2]:
+                ref[a, b, c] += 1
+    assert np.array_equal(m.count, ref)
+    assert np.array_equal(m.blocked, m.static | (ref > 0))
+    # the static part: cells too close to the ground and the ceiling
+    z = (np.arange(occ.shape[2]) + 0.5) * m.resolution
+    assert np.all(m.static[:, :, z < m.threshold]) and not np.any(m.static[:, :, (z > m.threshold) & (z < 4 - m.threshold)])
+
+
+def test_no_return_clears_and_nan_depth_is_no_return():
+    m = _map()
+    m.fuse(_depth(), *POSE)
+    before = int(m.occupied.sum())
+    nan = np.full(CAM.shape, np.nan, dtype=np.float32)
+    nan[::2] = np.inf
+    for _ in range(3):
+        m.fuse(nan, *POSE)
+    assert np.all(np.isfinite(m.logodds))
+    assert before > 0 and m.occupied.sum() == 0  # the column, seen at 5 m, was cleared within max_range
+
+
+def test_points_clear_against_brute_force():
+    m = _map()
+    m.fuse(_depth(), *POSE)
+    rng = np.random.default_rng(3)
+    pts = rng.uniform([3, 3, 1], [7, 7, 2], size=(200, 3))
+    occ_c = m.origin + (np.argwhere(m.occupied) + 0.5) * m.resolution
+    radius = 0.25 + 0.5 * np.sqrt(3) * m.resolution
+    for p in pts:
+        expected = np.min(np.linalg.norm(occ_c - p, axis=1)) >= radius
+        assert m.points_clear(p[None], 0.25) == expected
+    assert not m.points_clear(np.array([[1.0, 1.0, 0.1]]), 0.25)  # too close to the ground
+
+
+def test_classical_plan_goes_around_the_column():
+    p = params()
+    from e2eplan.expert.stage import settings_of
+
+    pl = ClassicalPlanner(settings_of(p), p.record_experts, p.sim.classical, CAM)
+    pl.reset(WORLD.size)
+    state = VehicleState(time=0.0, position=POSE[0], velocity=np.zeros(3), acceleration=np.zeros(3),
+                         quaternion=POSE[1], yaw=0.0)
+    out = pl.plan(_depth(), state, np.array([10.0, 5.0, 1.5]))
+    assert out.ok, out.reason
+    assert set(out.latency_ms) == {"map", "search", "corridor", "optimisation", "verification", "total"}
+    assert out.latency_ms["total"] >= sum(v for k, v in out.latency_ms.items() if k != "total") - 1e-6
+    tr = out.trajectory
+    assert np.allclose(tr.at(0.0), POSE[0]) and np.allclose(tr.at(tr.t_end), [10.0, 5.0, 1.5], atol=1e-6)
+    path = tr.samples(0.0, 0.02)
+    assert signed_distance(WORLD, path, bounds=True).min() >= 0.25
+    assert np.isfinite(out.objective) and out.objective > 0
+    assert pl.trajectory_safe(tr, 0.0)
