@@ -105,4 +105,57 @@ render_dataset:
   depth_noise_std: 0.0
   dropout: 0.0
   seed: 0
+sim:
+  physics_rate: 240.0
+  control_rate: 240.0
+  replan_rate: 5.0
+  log_rate: 48.0
+  time_limit: 60.0
+  stall_time: 6.0
+  goal_tolerance: 0.5
+  brake_acc: 4.0
+  seed: 0
+  quadrotor:
+    mass: 1.0
+    inertia:
+    - 0.0082
+    - 0.0082
+    - 0.0149
+    arm_length: 0.17
+    rotor_thrust_max: 7.0
+    drag_to_thrust: 0.016
+    body_radius: 0.15
+  controller:
+    kp:
+    - 16.0
+    - 16.0
+    - 25.0
+    kv:
+    - 7.0
+    - 7.0
+    - 9.0
+    kR:
+    - 900.0
+    - 900.0
+    - 200.0
+    kw:
+    - 54.0
+    - 54.0
+    - 25.0
+    yaw_rate_max: 3.0
+  camera:
+    renderer: open3d
+    rate: 10.0
+    noise_std: 0.0
+    dropout: 0.0
+  classical:
+    resolution: 0.15
+    max_range: 10.0
+    pixel_stride: 2
+    log_odds_hit: 0.85
+    log_odds_miss: 0.4
+    log_odds_min: -2.0
+    log_odds_max: 3.5
+    margin: 0.0
+    check_dt: 0.05
 

@@ -1,0 +1,115 @@
+"""Schema e2eplan/rollout (round trip, validation, refusal) and the fly / inspect commands."""
+
+from __future__ import annotations
+
+import json
+import h5py
+import numpy as np
+import pytest
+
+from e2eplan.artifacts import write_artifact
+from e2eplan.errors import ArtifactError
+from e2eplan.sim.io import read_rollout, write_rollout
+from e2eplan.sim.loop import Rollout
+from e2eplan.world.io import WORLDS_SCHEMA, write_world
+
+from sim_cases import easy_world
+
+
+def _rollout(P=4, K=6, N=4) -> Rollout:
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(K, 4))
+    ok = np.array([True, False, True, True])[:P]
+    return Rollout(
+        time=np.arange(K) / 48.0, position=rng.normal(size=(K, 3)), velocity=rng.normal(size=(K, 3)),
+        quaternion=q / np.linalg.norm(q, axis=1, keepdims=True), reference=rng.normal(size=(K, 3)),
+        plan_time=np.arange(P) * 0.2, plan_latency_ms=rng.uniform(1, 9, P),
+        plan_parts_ms={"map": rng.uniform(0, 1, P), "search": rng.uniform(0, 1, P)},
+        plan_objective=np.where(ok, 50.0, np.nan), plan_ok=ok, plan_reason=["" if o else "no_path" for o in ok],
+        plan_action=["new" if o else "keep" for o in ok], plan_coeffs=rng.normal(size=(P, N, 6, 3)),
+        plan_durations=rng.uniform(0.5, 1, (P, N)), world="w", planner="classical", seed=3,
+        start=np.array([1.0, 2, 3]), goal=np.array([4.0, 5, 6]), reached=True, collided=False, flight_time=1.5,
+        min_clearance=0.7, end_reason="reached")
+
+
+def test_round_trip_and_bytes(tmp_path):
+    r = _rollout()
+    a, b = tmp_path / "a.h5", tmp_path / "b.h5"
+    write_rollout(a, r, body_radius=0.15, config={"x": 1}, inputs={})
+    write_rollout(b, r, body_radius=0.15, config={"x": 1}, inputs={})
+    assert a.read_bytes() == b.read_bytes()
+    back = read_rollout(a)
+    for name in ("time", "position", "velocity", "quaternion", "reference", "plan_time", "plan_latency_ms",
+                 "plan_ok", "plan_coeffs", "plan_durations", "start", "goal"):
+        assert np.array_equal(getattr(back, name), getattr(r, name)), name
+    assert np.array_equal(back.plan_objective, r.plan_objective, equal_nan=True)
+    assert back.plan_reason == r.plan_reason and back.plan_action == r.plan_action
+    assert set(back.plan_parts_ms) == {"map", "search"}
+    assert (back.world, back.planner, back.seed, back.reached, back.collided, back.end_reason) == \
+        ("w", "classical", 3, True, False, "reached")
+    with h5py.File(a, "r") as f:  # DESIGN §12's names
+        assert {"time", "position", "velocity", "quaternion", "plans"} <= set(f)
+        assert {"time", "latency_ms", "objective", "ok"} <= set(f["plans"])
+        for key in ("world", "planner", "seed", "start", "goal", "reached", "collided", "flight_time", "min_clearance"):
+            assert key in f.attrs
+
+
+def test_reader_refuses_another_schema(tmp_path):
+    path = tmp_path / "worlds.h5"
+    with write_artifact(path, WORLDS_SCHEMA, config={}) as f:
+        write_world(f.create_group("worlds"), "world_0000", easy_world(), seed=0, split="test")
+    with pytest.raises(ArtifactError, match="expected e2eplan/rollout, found e2eplan/worlds"):
+        read_rollout(path)
+
+
+class _Result:
+    def __init__(self, code, out, err):
+        self.returncode, self.stdout, self.stderr = code, out, err
+
+
+def _cli(capsys, *args):
+    """Run the CLI in this process (its entry point turns errors into one line and a code)."""
+    from e2eplan.cli import main
+
+    capsys.readouterr()
+    code = main(list(args))
+    out = capsys.readouterr()
+    return _Result(code, out.out, out.err)
+
+
+@pytest.fixture(scope="module")
+def easy_worlds(tmp_path_factory):
+    path = tmp_path_factory.mktemp("easy") / "worlds.h5"
+    with write_artifact(path, WORLDS_SCHEMA, config={"test": "easy"}) as f:
+        write_world(f.create_group("worlds"), "world_0000", easy_world(), seed=0, split="test")
+    return path
+
+
+def test_fly_and_inspect_commands(easy_worlds, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    pytest.importorskip("pybullet")
+    out, png = tmp_path / "flight.h5", tmp_path / "flight.png"
+    res = _cli(capsys, "fly", "--worlds", str(easy_worlds), "--world", "world_0000", "--seed", "2", "--out", str(out),
+               "--png", str(png), "--set", "sim.time_limit=30")
+    assert res.returncode == 0, res.stderr
+    assert png.stat().st_size > 10_000
+    res = _cli(capsys, "inspect", str(out), "--json", "--png", str(tmp_path / "again.png"))
+    assert res.returncode == 0, res.stderr
+    info = json.loads(res.stdout)
+    assert info["schema"] == "e2eplan/rollout" and info["valid"], info["problems"]
+    s = info["summary"]
+    assert s["reached"] and not s["collided"] and s["planner"] == "classical" and s["replans"] > 5
+    assert s["tracking_error_m"]["rms"] < 0.05
+
+
+@pytest.mark.parametrize("args, code, message", [
+    (["--world", "nope"], 1, "no world named 'nope'"),
+    (["--world", "world_0000", "--planner", "magic"], 2, "unknown planner 'magic'"),
+    (["--world", "world_0000", "--planner", "learned"], 1, "learned"),
+    (["--world", "world_0000", "--set", "sim.replan_rate=3"], 2, "multiple of replan_rate"),
+])
+def test_fly_bad_input_is_one_line(easy_worlds, tmp_path, capsys, monkeypatch, args, code, message):
+    monkeypatch.chdir(tmp_path)
+    res = _cli(capsys, "fly", "--worlds", str(easy_worlds), "--out", str(tmp_path / "x.h5"), *args)
+    assert res.returncode == code and message in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert not (tmp_path / "x.h5").exists()
