@@ -30,6 +30,8 @@ class QuadrotorParams:
     default, above DESIGN's thrust_max 18 m/s² with room for feedback)."""
     drag_to_thrust: float = param(0.016, gt=0.0, le=1.0)
     """Rotor drag torque per unit thrust, m (yaw torque = ±drag_to_thrust · rotor thrust)."""
+    motor_time_constant: float = param(0.02, ge=0.0, le=1.0)
+    """Time constant (s) of each rotor's first-order thrust response to its command (0: instant)."""
     body_radius: float = param(0.15, gt=0.0, le=5.0)
     """Radius (m) of the body's sphere: a contact is the exact signed distance of the body's
     centre (ground and ceiling included) below it. The planners keep ``common.drone_radius``."""

@@ -1,7 +1,9 @@
 """The quadrotor rigid body in PyBullet (DIRECT mode, one physics client per instance).
 
 PyBullet integrates the rigid body only (mass, principal inertia, no damping, gravity −g e_z); the
-four rotors are modelled by their wrench: every physics step the rotor thrusts (4,) are turned
+four rotors are modelled by their wrench. Each rotor's thrust follows its command with a first-order
+lag of ``motor_time_constant`` (discretised exactly per physics step: f ← f + (1 − e^(−dt/τ))(f_cmd − f)),
+clipped to [0, rotor_thrust_max]; every physics step the rotor thrusts (4,) are turned
 into the collective thrust along body z (applied at the centre of mass) and the body torques
 (:func:`e2eplan.sim.controller.mixer_matrix`), both applied in world coordinates. There are no
 obstacles in the PyBullet scene: contact is checked against the exact geometry by the loop.
@@ -44,6 +46,11 @@ class Quadrotor:
         self.params = params
         self.dt = 1.0 / float(physics_rate)
         self.A = mixer_matrix(params)
+        tau = float(params.motor_time_constant)
+        self._alpha = 1.0 if tau <= 0.0 else 1.0 - float(np.exp(-self.dt / tau))
+        self._g = float(g)
+        self.rotors = np.full(4, params.mass * g / 4.0)
+        """(4,) current rotor thrusts, N."""
         self._cid = pybullet.connect(pybullet.DIRECT)
         pb, cid = pybullet, self._cid
         pb.setGravity(0.0, 0.0, -g, physicsClientId=cid)
@@ -57,7 +64,8 @@ class Quadrotor:
 
     def reset(self, position: np.ndarray, quaternion: np.ndarray, velocity: np.ndarray | None = None,
               omega_world: np.ndarray | None = None) -> None:
-        """Place the body (velocities default to zero)."""
+        """Place the body (velocities default to zero; rotors at hover thrust)."""
+        self.rotors = np.full(4, self.params.mass * self._g / 4.0)
         pb, cid = self._pb, self._cid
         pb.resetBasePositionAndOrientation(self._body, [float(v) for v in position], [float(v) for v in quaternion],
                                            physicsClientId=cid)
@@ -74,10 +82,13 @@ class Quadrotor:
                          omega_body=R.T @ np.array(w), rotation=R)
 
     def step(self, rotor_thrusts: np.ndarray, state: BodyState | None = None) -> None:
-        """Apply the rotors' wrench (thrust along body z, body torques) and advance one physics step."""
+        """Move the rotors towards their commands (4,) N, apply their wrench (thrust along body z, body
+        torques) and advance one physics step."""
         pb, cid = self._pb, self._cid
         st = self.state() if state is None else state
-        w = self.A @ np.asarray(rotor_thrusts, dtype=np.float64)
+        cmd = np.clip(np.asarray(rotor_thrusts, dtype=np.float64), 0.0, self.params.rotor_thrust_max)
+        self.rotors = self.rotors + self._alpha * (cmd - self.rotors)
+        w = self.A @ self.rotors
         R = st.rotation
         force = R[:, 2] * w[0]
         torque = R @ w[1:]

@@ -20,7 +20,7 @@ TRACK_RMS_M = 0.10
 
 
 def test_free_fall_and_body_torques():
-    P = QuadrotorParams()
+    P = QuadrotorParams(motor_time_constant=0.0)
     with Quadrotor(P, 240.0) as q:
         q.reset([0, 0, 10.0], [0, 0, 0, 1])
         for _ in range(240):
@@ -39,6 +39,18 @@ def test_free_fall_and_body_torques():
         expected = tau / np.array(P.inertia) * (12 / 240.0)
         assert np.allclose(s.omega_body, expected, rtol=2e-2, atol=1e-5), (s.omega_body, expected)
         assert np.allclose(s.rotation, quaternion_to_rotation(s.quaternion))
+
+
+def test_rotor_lag_is_first_order():
+    P = QuadrotorParams(motor_time_constant=0.05)
+    with Quadrotor(P, 240.0) as q:
+        q.reset([0, 0, 10.0], [0, 0, 0, 1])
+        hover = P.mass * GRAVITY / 4
+        for _ in range(12):  # 0.05 s = one time constant
+            q.step(np.full(4, hover + 1.0))
+        assert np.allclose(q.rotors, hover + (1 - np.exp(-1.0)), atol=1e-12)
+        q.step(np.full(4, 1e6))  # commands are clipped to the rotor's range
+        assert np.all(q.rotors <= P.rotor_thrust_max)
 
 
 def test_hover_holds_within_1cm():

@@ -29,38 +29,30 @@ from e2eplan.expert.grid import OccupancyGrid, free_threshold
 from e2eplan.render.camera import Camera, optical_to_world
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _axis_setup(a, b, origin, res, i):
+    """DDA set-up along one axis: step, t of the first boundary, t between boundaries."""
+    d = b - a
+    if d > 0:
+        return 1, ((i + 1) * res + origin - a) / d, res / d
+    if d < 0:
+        return -1, (i * res + origin - a) / d, -res / d
+    return 0, np.inf, np.inf
+
+
 @njit(cache=True, nogil=True)
-def _traverse(grid_origin, res, shape, a, b, mark, stamp_free, stamp_hit, touched, n_touched):
+def _traverse(grid_origin, res, nx, ny, nz, ax, ay, az, bx, by, bz, mark, stamp_free, stamp_hit, touched, n_touched):
     """Mark (free) the voxels the segment a → b crosses, the voxel of b excluded; returns n_touched."""
-    nx, ny, nz = shape[0], shape[1], shape[2]
-    ix = int(math.floor((a[0] - grid_origin[0]) / res))
-    iy = int(math.floor((a[1] - grid_origin[1]) / res))
-    iz = int(math.floor((a[2] - grid_origin[2]) / res))
-    ex = int(math.floor((b[0] - grid_origin[0]) / res))
-    ey = int(math.floor((b[1] - grid_origin[1]) / res))
-    ez = int(math.floor((b[2] - grid_origin[2]) / res))
-    d0, d1, d2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    step = np.empty(3, np.int64)
-    tmax = np.empty(3)
-    tdelta = np.empty(3)
-    idx = (ix, iy, iz)
-    dd = (d0, d1, d2)
-    for k in range(3):
-        d = dd[k]
-        if d > 0:
-            step[k] = 1
-            tmax[k] = ((idx[k] + 1) * res + grid_origin[k] - a[k]) / d
-            tdelta[k] = res / d
-        elif d < 0:
-            step[k] = -1
-            tmax[k] = (idx[k] * res + grid_origin[k] - a[k]) / d
-            tdelta[k] = -res / d
-        else:
-            step[k] = 0
-            tmax[k] = np.inf
-            tdelta[k] = np.inf
-    max_steps = abs(ex - ix) + abs(ey - iy) + abs(ez - iz)
-    for _ in range(max_steps + 1):
+    ix = int(math.floor((ax - grid_origin[0]) / res))
+    iy = int(math.floor((ay - grid_origin[1]) / res))
+    iz = int(math.floor((az - grid_origin[2]) / res))
+    ex = int(math.floor((bx - grid_origin[0]) / res))
+    ey = int(math.floor((by - grid_origin[1]) / res))
+    ez = int(math.floor((bz - grid_origin[2]) / res))
+    sx, tx, dx = _axis_setup(ax, bx, grid_origin[0], res, ix)
+    sy, ty, dy = _axis_setup(ay, by, grid_origin[1], res, iy)
+    sz, tz, dz = _axis_setup(az, bz, grid_origin[2], res, iz)
+    for _ in range(abs(ex - ix) + abs(ey - iy) + abs(ez - iz)):
         if ix == ex and iy == ey and iz == ez:
             break
         if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
@@ -71,20 +63,19 @@ def _traverse(grid_origin, res, shape, a, b, mark, stamp_free, stamp_hit, touche
                 touched[n_touched, 1] = iy
                 touched[n_touched, 2] = iz
                 n_touched += 1
-        if tmax[0] < tmax[1]:
-            if tmax[0] < tmax[2]:
-                ix += step[0]
-                tmax[0] += tdelta[0]
+        if tx < ty:
+            if tx < tz:
+                ix += sx
+                tx += dx
             else:
-                iz += step[2]
-                tmax[2] += tdelta[2]
+                iz += sz
+                tz += dz
+        elif ty < tz:
+            iy += sy
+            ty += dy
         else:
-            if tmax[1] < tmax[2]:
-                iy += step[1]
-                tmax[1] += tdelta[1]
-            else:
-                iz += step[2]
-                tmax[2] += tdelta[2]
+            iz += sz
+            tz += dz
     return n_touched
 
 
@@ -116,7 +107,8 @@ def _fuse(logodds, mark, count, blocked, static, ball, cam, dirs, rng, hit_ok, g
     for r in range(dirs.shape[0]):
         for k in range(3):
             end[k] = cam[k] + dirs[r, k] * rng[r]
-        n = _traverse(grid_origin, res, shape, cam, end, mark, stamp_free, stamp_hit, touched, n)
+        n = _traverse(grid_origin, res, nx, ny, nz, cam[0], cam[1], cam[2], end[0], end[1], end[2], mark,
+                      stamp_free, stamp_hit, touched, n)
         if not hit_ok[r]:  # clear the end voxel too
             ix = int(math.floor((end[0] - grid_origin[0]) / res))
             iy = int(math.floor((end[1] - grid_origin[1]) / res))
