@@ -53,7 +53,11 @@ def yaw_quaternion(yaw: np.ndarray | float) -> np.ndarray:
     return np.stack([zero, zero, np.sin(yaw / 2), np.cos(yaw / 2)], -1)
 
 
-def heading_of(velocity_world: np.ndarray, fallback_direction: np.ndarray, min_speed: float = 0.3) -> float:
+HEADING_MIN_SPEED = 0.3
+"""Horizontal speed (m/s) above which :func:`heading_of` follows the velocity."""
+
+
+def heading_of(velocity_world: np.ndarray, fallback_direction: np.ndarray, min_speed: float = HEADING_MIN_SPEED) -> float:
     """Yaw of the horizontal velocity when faster than ``min_speed``, else of ``fallback_direction``."""
     v = np.asarray(velocity_world, dtype=np.float64)
     if np.hypot(v[0], v[1]) >= min_speed:

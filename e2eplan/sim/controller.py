@@ -15,52 +15,71 @@ is left out). Attitude loop (inertia-normalised):
 
     e_R = ½ vee(R_dᵀR − RᵀR_d),  e_Ω = Ω − RᵀR_d Ω_d,
     τ = J(−kR e_R − kw e_Ω) + Ω × JΩ − J Ω̂ RᵀR_d Ω_d.
+
+The functions are loop-style numpy (:func:`e2eplan.traj._jit.jitable`): they are the readable
+reference when called from Python and compile into the loop's numba kernel
+(:func:`e2eplan.sim.loop.Tracker`), which a test holds equal to them.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from e2eplan.sim.config import ControllerGains, QuadrotorParams
+from e2eplan.traj._jit import jitable
 from e2eplan.traj.flatness import GRAVITY
 
-E_Z = np.array([0.0, 0.0, 1.0])
 
-
+@jitable
 def hat(w: np.ndarray) -> np.ndarray:
     """(3,) → the skew matrix (3, 3) with hat(w) x = w × x."""
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    M = np.zeros((3, 3))
+    M[0, 1], M[0, 2] = -w[2], w[1]
+    M[1, 0], M[1, 2] = w[2], -w[0]
+    M[2, 0], M[2, 1] = -w[1], w[0]
+    return M
 
 
+@jitable
 def vee(M: np.ndarray) -> np.ndarray:
     """Skew matrix (3, 3) → (3,), the inverse of :func:`hat`."""
-    return np.array([M[2, 1], M[0, 2], M[1, 0]])
+    out = np.empty(3)
+    out[0], out[1], out[2] = M[2, 1], M[0, 2], M[1, 0]
+    return out
 
 
+@jitable
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b for (3,) vectors (np.cross costs ~20 µs a call; this is the controller's hot path)."""
-    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
-    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+    """a × b for (3,) vectors."""
+    out = np.empty(3)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
 
 
+@jitable
 def flatness_rotation(thrust_world: np.ndarray, yaw: float) -> np.ndarray:
     """Attitude R (3, 3) with body z along ``thrust_world`` (3,) (= a + g e_z, not zero) and body x
     the heading (cos yaw, sin yaw, 0) projected orthogonally to it."""
-    z = thrust_world / np.linalg.norm(thrust_world)
+    z = thrust_world / np.sqrt(np.sum(thrust_world * thrust_world))
     x_c = np.array([math.cos(yaw), math.sin(yaw), 0.0])
     y = cross(z, x_c)
-    n = np.linalg.norm(y)
+    n = np.sqrt(np.sum(y * y))
     if n < 1e-9:  # thrust along the heading: keep a valid frame
         y = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
         n = 1.0
     y = y / n
-    return np.column_stack([cross(y, z), y, z])
+    x = cross(y, z)
+    R = np.empty((3, 3))
+    for i in range(3):
+        R[i, 0], R[i, 1], R[i, 2] = x[i], y[i], z[i]
+    return R
 
 
+@jitable
 def flatness_body_rates(R_d: np.ndarray, thrust_world: np.ndarray, jerk_world: np.ndarray, yaw: float,
                         yaw_rate: float) -> np.ndarray:
     """Body rates Ω_d (3,) of :func:`flatness_rotation` (thrust f = a + g e_z, so ḟ = jerk).
@@ -69,40 +88,89 @@ def flatness_body_rates(R_d: np.ndarray, thrust_world: np.ndarray, jerk_world: n
     y = z × x_c / n (n = ‖z × x_c‖), Ω_z = ẋ·y = (ψ̇ (y_c·y) − ż·(x_c × x)) / n with
     y_c = (−sin ψ, cos ψ, 0).
     """
-    x, y, z = R_d[:, 0], R_d[:, 1], R_d[:, 2]
-    f = np.linalg.norm(thrust_world)
-    zdot = (jerk_world - np.dot(z, jerk_world) * z) / f
+    x = R_d[:, 0].copy()
+    y = R_d[:, 1].copy()
+    z = R_d[:, 2].copy()
+    f = np.sqrt(np.sum(thrust_world * thrust_world))
+    zdot = (jerk_world - np.sum(z * jerk_world) * z) / f
     x_c = np.array([math.cos(yaw), math.sin(yaw), 0.0])
     y_c = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
-    n = max(float(np.linalg.norm(cross(z, x_c))), 1e-9)
-    wz = (yaw_rate * np.dot(y_c, y) - np.dot(zdot, cross(x_c, x))) / n
-    return np.array([-np.dot(zdot, y), np.dot(zdot, x), wz])
+    zx = cross(z, x_c)
+    n = max(np.sqrt(np.sum(zx * zx)), 1e-9)
+    out = np.empty(3)
+    out[0] = -np.sum(zdot * y)
+    out[1] = np.sum(zdot * x)
+    out[2] = (yaw_rate * np.sum(y_c * y) - np.sum(zdot * cross(x_c, x))) / n
+    return out
 
 
-@dataclass(frozen=True)
+@jitable
+def control_law(position, velocity, R, omega, p_d, v_d, a_d, j_d, yaw, yaw_rate, mass, J, kp, kv, kR, kw, g):
+    """The SE(3) law (module docstring): state (p, v (3,), R (3, 3), Ω (3,)), reference (p, v, a, j
+    (3,), ψ, ψ̇), mass, J (3,) and the gains (3,) each → (thrust N, torque (3,) N·m, R_d, Ω_d)."""
+    a_cmd = a_d - kp * (position - p_d) - kv * (velocity - v_d)
+    f_cmd = a_cmd.copy()
+    f_cmd[2] += g
+    if f_cmd[2] < 0.05 * g:  # never command thrust pointing down
+        f_cmd[2] = 0.05 * g
+    R_d = flatness_rotation(f_cmd, yaw)
+    omega_d = flatness_body_rates(R_d, f_cmd, j_d, yaw, yaw_rate)
+    thrust = mass * (f_cmd[0] * R[0, 2] + f_cmd[1] * R[1, 2] + f_cmd[2] * R[2, 2])
+    RtRd = R.T @ R_d
+    e_R = 0.5 * vee(RtRd.T - RtRd)
+    w_d_body = RtRd @ omega_d
+    e_w = omega - w_d_body
+    torque = J * (-kR * e_R - kw * e_w) + cross(omega, J * omega) - J * cross(omega, w_d_body)
+    return max(thrust, 0.0), torque, R_d, omega_d
+
+
+@jitable
+def mix(thrust: float, torque: np.ndarray, A_inv: np.ndarray, rotor_max: float) -> np.ndarray:
+    """Collective thrust and body torques → rotor thrusts (4,) in [0, rotor_max].
+
+    When the exact allocation saturates, the yaw torque is given up first (scaled down until the
+    rotors fit), then the rotors are clipped (roll/pitch and thrust kept as far as possible).
+    """
+    wrench = np.array([thrust, torque[0], torque[1], torque[2]])
+    f = A_inv @ wrench
+    if f.min() >= 0.0 and f.max() <= rotor_max:
+        return f
+    wrench[3] = 0.0
+    no_yaw = A_inv @ wrench
+    yaw_part = f - no_yaw
+    scale = 1.0
+    for i in range(4):  # largest s in [0, 1] with 0 ≤ no_yaw + s·yaw_part ≤ rotor_max
+        if yaw_part[i] > 1e-12:
+            scale = min(scale, max(0.0, (rotor_max - no_yaw[i]) / yaw_part[i]))
+        elif yaw_part[i] < -1e-12:
+            scale = min(scale, max(0.0, -no_yaw[i] / yaw_part[i]))
+    return np.minimum(np.maximum(no_yaw + scale * yaw_part, 0.0), rotor_max)
+
+
+@jitable
+def wrap_angle(a: float) -> float:
+    """An angle in (−π, π]."""
+    return math.atan2(math.sin(a), math.cos(a))
+
+
 class Reference:
     """A point of the reference (world frame): position … jerk, yaw and yaw rate."""
 
-    position: np.ndarray
-    velocity: np.ndarray
-    acceleration: np.ndarray
-    jerk: np.ndarray
-    yaw: float
-    yaw_rate: float = 0.0
+    __slots__ = ("position", "velocity", "acceleration", "jerk", "yaw", "yaw_rate")
+
+    def __init__(self, position, velocity, acceleration, jerk, yaw: float, yaw_rate: float = 0.0) -> None:
+        self.position, self.velocity, self.acceleration, self.jerk = position, velocity, acceleration, jerk
+        self.yaw, self.yaw_rate = float(yaw), float(yaw_rate)
 
 
-@dataclass(frozen=True)
 class Command:
-    """What the controller asks of the vehicle, and what it aimed at."""
+    """What the controller asks of the vehicle (thrust N, torque (3,) N·m), and what it aimed at
+    (R_d (3, 3), Ω_d (3,))."""
 
-    thrust: float
-    """Collective thrust, N."""
-    torque: np.ndarray
-    """(3,) body torques, N·m."""
-    R_d: np.ndarray
-    """(3, 3) desired attitude."""
-    omega_d: np.ndarray
-    """(3,) desired body rates, rad/s."""
+    __slots__ = ("thrust", "torque", "R_d", "omega_d")
+
+    def __init__(self, thrust: float, torque: np.ndarray, R_d: np.ndarray, omega_d: np.ndarray) -> None:
+        self.thrust, self.torque, self.R_d, self.omega_d = float(thrust), torque, R_d, omega_d
 
 
 class GeometricController:
@@ -120,22 +188,11 @@ class GeometricController:
     def __call__(self, position: np.ndarray, velocity: np.ndarray, R: np.ndarray, omega: np.ndarray,
                  ref: Reference) -> Command:
         """State: position, velocity (3,) world, attitude R (3, 3), body rates ω (3,) → command."""
-        e_p = position - ref.position
-        e_v = velocity - ref.velocity
-        a_cmd = ref.acceleration - self.kp * e_p - self.kv * e_v
-        f_cmd = a_cmd + self.g * E_Z
-        if f_cmd[2] < 0.05 * self.g:  # never command thrust pointing down
-            f_cmd = np.array([f_cmd[0], f_cmd[1], 0.05 * self.g])
-        R_d = flatness_rotation(f_cmd, ref.yaw)
-        omega_d = flatness_body_rates(R_d, f_cmd, ref.jerk, ref.yaw, ref.yaw_rate)
-        thrust = self.m * float(np.dot(f_cmd, R[:, 2]))
-        RtRd = R.T @ R_d
-        e_R = 0.5 * vee(RtRd.T - RtRd)
-        w_d_body = RtRd @ omega_d
-        e_w = omega - w_d_body
-        Jw = self.J * omega
-        torque = self.J * (-self.kR * e_R - self.kw * e_w) + cross(omega, Jw) - self.J * cross(omega, w_d_body)
-        return Command(thrust=max(thrust, 0.0), torque=torque, R_d=R_d, omega_d=omega_d)
+        f = lambda x: np.asarray(x, dtype=np.float64)  # noqa: E731
+        thrust, torque, R_d, omega_d = control_law(
+            f(position), f(velocity), f(R), f(omega), f(ref.position), f(ref.velocity), f(ref.acceleration),
+            f(ref.jerk), ref.yaw, ref.yaw_rate, self.m, self.J, self.kp, self.kv, self.kR, self.kw, self.g)
+        return Command(thrust=thrust, torque=torque, R_d=R_d, omega_d=omega_d)
 
 
 # --------------------------------------------------------------------------- rotors
@@ -159,33 +216,7 @@ def mixer_matrix(params: QuadrotorParams) -> np.ndarray:
     ])
 
 
-def mix(thrust: float, torque: np.ndarray, A_inv: np.ndarray, rotor_max: float) -> np.ndarray:
-    """Collective thrust and body torques → rotor thrusts (4,) in [0, rotor_max].
-
-    When the exact allocation saturates, the yaw torque is given up first (scaled down until the
-    rotors fit), then the rotors are clipped (roll/pitch and thrust kept as far as possible).
-    """
-    wrench = np.array([thrust, torque[0], torque[1], torque[2]])
-    f = A_inv @ wrench
-    if f.min() >= 0.0 and f.max() <= rotor_max:
-        return f
-    no_yaw = A_inv @ np.array([thrust, torque[0], torque[1], 0.0])
-    yaw_part = f - no_yaw
-    scale = 1.0
-    for i in range(4):  # largest s in [0, 1] with 0 ≤ no_yaw + s·yaw_part ≤ rotor_max
-        if yaw_part[i] > 1e-12:
-            scale = min(scale, max(0.0, (rotor_max - no_yaw[i]) / yaw_part[i]))
-        elif yaw_part[i] < -1e-12:
-            scale = min(scale, max(0.0, -no_yaw[i] / yaw_part[i]))
-    return np.clip(no_yaw + scale * yaw_part, 0.0, rotor_max)
-
-
 def wrench_of(rotors: np.ndarray, A: np.ndarray) -> tuple[float, np.ndarray]:
     """Rotor thrusts (4,) → collective thrust (N) and body torques (3,) (N·m)."""
     w = A @ rotors
     return float(w[0]), w[1:].copy()
-
-
-def wrap_angle(a: float) -> float:
-    """An angle in (−π, π]."""
-    return float(math.atan2(math.sin(a), math.cos(a)))

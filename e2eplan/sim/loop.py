@@ -36,15 +36,18 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from e2eplan.expert.config import RecordExpertsConfig
 from e2eplan.expert.grid import OccupancyGrid, free_threshold
 from e2eplan.expert.planner import PlannerSettings, episode_endpoints
-from e2eplan.frames import heading_of, yaw_quaternion
+from e2eplan.frames import HEADING_MIN_SPEED, heading_of, yaw_quaternion
 from e2eplan.geometry import World
 from e2eplan.render.camera import Camera
 from e2eplan.sim.config import SimConfig
-from e2eplan.sim.controller import GeometricController, Reference, mix, wrap_angle
+from e2eplan.sim.controller import control_law, mix, wrap_angle
+from e2eplan.traj.flatness import GRAVITY
+from e2eplan.traj.poly import FALLING, NCOEF
 from e2eplan.sim.planners.base import Planner, Trajectory, VehicleState
 from e2eplan.traj import minco
 
@@ -157,27 +160,70 @@ def stopping_trajectory(head: np.ndarray, t0: float, brake_acc: float) -> Trajec
     return Trajectory(coeffs=coeffs, durations=np.array([T]), t0=float(t0))
 
 
+@njit(cache=True, nogil=True)
+def _tracker_step(t_local, coeffs, durations, position, velocity, R, omega, fallback, yaw, yaw_step, dt_ctrl,
+                  min_speed, mass, J, kp, kv, kR, kw, g, A_inv, rotor_max):
+    """One control step, compiled: the reference's position … jerk at t_local (held at the ends,
+    as :func:`e2eplan.traj.poly.evaluate`), the rate-limited yaw towards the heading of the
+    reference velocity (else of ``fallback``, as :func:`e2eplan.frames.heading_of`), the SE(3) law
+    and the mixer → (rotors (4,), new yaw, reference position (3,))."""
+    N = durations.shape[0]
+    total = 0.0
+    for i in range(N):
+        total += durations[i]
+    t = min(max(t_local, 0.0), total)
+    piece, start = 0, 0.0
+    while piece < N - 1 and t >= start + durations[piece]:
+        start += durations[piece]
+        piece += 1
+    tl = t - start
+    pw = np.empty(NCOEF)
+    pw[0] = 1.0
+    for n in range(1, NCOEF):
+        pw[n] = pw[n - 1] * tl
+    d = np.zeros((4, 3))
+    for k in range(4):
+        for n in range(k, NCOEF):
+            w = FALLING[k, n] * pw[n - k]
+            for ax in range(3):
+                d[k, ax] += w * coeffs[piece, n, ax]
+    if math.hypot(d[1, 0], d[1, 1]) >= min_speed:
+        target = math.atan2(d[1, 1], d[1, 0])
+    elif math.hypot(fallback[0], fallback[1]) > 1e-9:
+        target = math.atan2(fallback[1], fallback[0])
+    else:
+        target = 0.0
+    dyaw = min(max(wrap_angle(target - yaw), -yaw_step), yaw_step)
+    yaw = wrap_angle(yaw + dyaw)
+    thrust, torque, _, _ = control_law(position, velocity, R, omega, d[0].copy(), d[1].copy(), d[2].copy(),
+                                       d[3].copy(), yaw, dyaw / dt_ctrl, mass, J, kp, kv, kR, kw, g)
+    return mix(thrust, torque, A_inv, rotor_max), yaw, d[0].copy()
+
+
 class Tracker:
     """The control step of the loop: commanded yaw (rate-limited towards the heading of the
-    reference velocity, else of ``heading_fallback``) and the SE(3) controller → rotor thrusts."""
+    reference velocity, else of ``heading_fallback``) and the SE(3) controller → rotor thrusts.
+    One compiled call per step (:func:`_tracker_step`; the tests hold it equal to the numpy
+    composition of :class:`~e2eplan.sim.planners.base.Trajectory`, heading_of, the controller and mix)."""
 
     def __init__(self, sim: SimConfig, yaw: float, A: np.ndarray) -> None:
-        self.controller = GeometricController(sim.quadrotor, sim.controller)
+        q, c = sim.quadrotor, sim.controller
         self.A_inv = np.linalg.inv(A)
-        self.rotor_max = sim.quadrotor.rotor_thrust_max
+        self.rotor_max = float(q.rotor_thrust_max)
         self.yaw = float(yaw)
         self.dt = sim.steps_per(sim.control_rate) / sim.physics_rate
-        self.yaw_step = sim.controller.yaw_rate_max * self.dt
+        self.yaw_step = c.yaw_rate_max * self.dt
+        self.mass = float(q.mass)
+        self.J = np.asarray(q.inertia, dtype=np.float64)
+        self.gains = tuple(np.asarray(v, dtype=np.float64) for v in (c.kp, c.kv, c.kR, c.kw))
 
     def __call__(self, t: float, state, traj: Trajectory, heading_fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """→ rotor thrusts (4,) and the reference position (3,) at time t."""
-        pr, vr, ar, jr = traj.derivatives(t)
-        target = heading_of(vr, heading_fallback)
-        dyaw = float(np.clip(wrap_angle(target - self.yaw), -self.yaw_step, self.yaw_step))
-        self.yaw = wrap_angle(self.yaw + dyaw)
-        ref = Reference(position=pr, velocity=vr, acceleration=ar, jerk=jr, yaw=self.yaw, yaw_rate=dyaw / self.dt)
-        cmd = self.controller(state.position, state.velocity, state.rotation, state.omega_body, ref)
-        return mix(cmd.thrust, cmd.torque, self.A_inv, self.rotor_max), pr
+        rotors, self.yaw, p_ref = _tracker_step(
+            float(t - traj.t0), traj.coeffs, traj.durations, state.position, state.velocity, state.rotation,
+            state.omega_body, np.asarray(heading_fallback, dtype=np.float64), self.yaw, self.yaw_step, self.dt,
+            HEADING_MIN_SPEED, self.mass, self.J, *self.gains, GRAVITY, self.A_inv, self.rotor_max)
+        return rotors, p_ref
 
 
 @dataclass
@@ -224,10 +270,10 @@ def track(traj: Trajectory, sim: SimConfig, *, duration: float | None = None, ya
             t = traj.t0 + k * dt
             state = quad.state()
             if k % n_ctrl == 0:
-                heading = state.rotation[:, 0]
-                rotors, _ = tracker(t, state, traj, heading)
+                rotors, out_r[k] = tracker(t, state, traj, state.rotation[:, 0])
+            else:
+                out_r[k] = traj.at(t)
             out_p[k] = state.position
-            out_r[k] = traj.at(t)
             out_y[k] = math.atan2(state.rotation[1, 0], state.rotation[0, 0])
             if k < n:
                 quad.step(rotors, state)

@@ -99,3 +99,35 @@ def test_mixer_round_trip_and_saturation():
     tx, ty, tz = P.torque_max
     full = wrench_of(np.array([0, 0, 1, 1]) * P.rotor_thrust_max, A)[1]
     assert np.isclose(full[0], tx)
+
+
+def test_compiled_tracker_step_equals_the_numpy_composition():
+    from types import SimpleNamespace
+
+    from e2eplan.frames import heading_of
+    from e2eplan.sim.config import SimConfig
+    from e2eplan.sim.controller import wrap_angle
+    from e2eplan.sim.loop import Tracker
+    from sim_cases import minco_reference
+
+    sim = SimConfig()
+    A = mixer_matrix(sim.quadrotor)
+    ref = minco_reference(4.0)
+    ctrl = GeometricController(sim.quadrotor, sim.controller)
+    rng = np.random.default_rng(1)
+    for t in (0.0, 0.05, 1.3, 4.4, ref.t_end + 1.0):
+        q = rng.normal(size=4)
+        state = SimpleNamespace(position=ref.at(t) + rng.normal(0, 0.05, 3), velocity=ref.at(t, 1) + rng.normal(0, 0.1, 3),
+                                rotation=quaternion_to_rotation(q / np.linalg.norm(q)), omega_body=rng.normal(0, 0.3, 3))
+        fallback = np.array([0.3, -1.0, 0.0])
+        tracker = Tracker(sim, 0.2, A)
+        rotors, p_ref = tracker(t, state, ref, fallback)
+        # the numpy reference of the same step
+        target = heading_of(ref.at(t, 1), fallback)
+        step = sim.controller.yaw_rate_max / sim.control_rate
+        dyaw = float(np.clip(wrap_angle(target - 0.2), -step, step))
+        r = Reference(*(ref.at(t, k) for k in range(4)), yaw=wrap_angle(0.2 + dyaw), yaw_rate=dyaw * sim.control_rate)
+        cmd = ctrl(state.position, state.velocity, state.rotation, state.omega_body, r)
+        expected = mix(cmd.thrust, cmd.torque, np.linalg.inv(A), sim.quadrotor.rotor_thrust_max)
+        assert np.allclose(rotors, expected, rtol=1e-10, atol=1e-10) and np.allclose(p_ref, ref.at(t))
+        assert tracker.yaw == pytest.approx(r.yaw)
