@@ -34,14 +34,15 @@ def make_planner(kind: str | PlannerKind, params: Params, model: str | os.PathLi
         from e2eplan.sim.planners.classical import ClassicalPlanner
 
         return ClassicalPlanner(settings_of(params), params.record_experts, params.sim.classical, params.common.camera)
-    try:
-        from e2eplan.sim.planners.learned import learned_planner  # provided with the model package
-    except ImportError:
-        raise E2eplanError(f"planner {kind.value!r} needs the learned-planner wrapper "
-                           "(e2eplan.sim.planners.learned), which this build does not have yet") from None
     if model is None:
         raise ConfigError(f"planner {kind.value!r} needs --model model.h5")
-    return learned_planner(kind, params, model)
+    try:
+        from e2eplan.model import LearnedPlanner  # noqa: F401  (the train issue's package)
+    except ImportError:
+        raise E2eplanError(f"planner {kind.value!r} needs e2eplan.model, which this build does not have; "
+                           "the bench wires LearnedPlanner into e2eplan.sim.planners.learned.PlanningFramePlanner") from None
+    raise E2eplanError(f"planner {kind.value!r}: loading a model for fly is wired by the bench "
+                       "(LearnedPlanner.from_files needs the primitives too)")
 
 
 def main(params: Params, worlds: str | os.PathLike, world: str, planner: str, seed: int, out: str | os.PathLike,

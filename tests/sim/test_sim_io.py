@@ -105,7 +105,7 @@ def test_fly_and_inspect_commands(easy_worlds, tmp_path, capsys, monkeypatch):
 @pytest.mark.parametrize("args, code, message", [
     (["--world", "nope"], 1, "no world named 'nope'"),
     (["--world", "world_0000", "--planner", "magic"], 2, "unknown planner 'magic'"),
-    (["--world", "world_0000", "--planner", "learned"], 1, "learned"),
+    (["--world", "world_0000", "--planner", "learned"], 2, "needs --model"),
     (["--world", "world_0000", "--set", "sim.replan_rate=3"], 2, "multiple of replan_rate"),
 ])
 def test_fly_bad_input_is_one_line(easy_worlds, tmp_path, capsys, monkeypatch, args, code, message):

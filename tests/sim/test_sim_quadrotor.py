@@ -74,3 +74,23 @@ def test_minco_reference_at_4_m_s_is_tracked():
     heading = np.arctan2(np.gradient(out.reference[:, 1], out.time), np.gradient(out.reference[:, 0], out.time))
     dyaw = np.angle(np.exp(1j * (out.yaw - heading)))[fast]
     assert np.abs(dyaw).max() < 0.1
+
+
+def test_hover_recovers_from_a_push_to_within_1cm():
+    from e2eplan.sim.loop import Tracker
+
+    sim = SimConfig()
+    target = np.array([3.0, 4.0, 2.0])
+    hover = hover_trajectory(target, 0.0, 10.0)
+    roll = 0.2
+    with Quadrotor(sim.quadrotor, sim.physics_rate) as q:
+        q.reset(target + [0.05, -0.05, 0.03], [np.sin(roll / 2), 0, 0, np.cos(roll / 2)], velocity=np.array([0.5, 0.3, -0.2]))
+        tracker = Tracker(sim, 0.0, q.A)
+        err = []
+        for k in range(int(4 * sim.physics_rate)):
+            s = q.state()
+            rotors, _ = tracker(k / sim.physics_rate, s, hover, s.rotation[:, 0])
+            q.step(rotors, s)
+            err.append(np.linalg.norm(s.position - target))
+    err = np.array(err)
+    assert err.max() < 0.3 and err[int(2.5 * sim.physics_rate):].max() < 0.01, (err.max(), err[-1])
