@@ -124,6 +124,7 @@ sim:
     arm_length: 0.17
     rotor_thrust_max: 7.0
     drag_to_thrust: 0.016
+    motor_time_constant: 0.02
     body_radius: 0.15
   controller:
     kp:
