@@ -72,7 +72,7 @@ record_experts:
     weight_thrust: 10000.0
     weight_tilt: 10000.0
     weight_tie: 0.0
-    cube_margin: 0.03
+    cube_margin: 0.01
     smoothing_cube: 0.01
     smoothing_dyn: 0.01
     limit_samples: 10

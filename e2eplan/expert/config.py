@@ -16,10 +16,13 @@ class ExpertSolverOptions(SolverOptions):
     max_iterations: int = 1000
     """Largest number of solver iterations (the expert's problems start far from the optimum:
     long corridors, a moving start; 300 leaves ~3 % unconverged, 1000 almost none)."""
-    cube_margin: float = 0.03
-    """Margin (m) by which each box is shrunk in the penalty, so that converged constraint points
-    sit inside their true boxes (verified with box_tol); the grid's conservatism (≥ half a cell
-    diagonal + grid_margin) covers it."""
+    cube_margin: float = 0.01
+    """Margin (m) by which each box is shrunk in the penalty (constraint points and the samples
+    between them), so that converged samples sit inside their true boxes (points verified with
+    box_tol); the grid's conservatism (≥ half a cell diagonal + grid_margin) covers it. With the
+    whole trajectory penalised (``weight_between``) the margin only absorbs the smoothed-L1 band
+    (≤ smoothing_cube = 1 cm at a stationary point); it was 3 cm when only the constraint points
+    were penalised and the curve between them bulged out."""
 
 
 @dataclass
