@@ -189,6 +189,46 @@ def render_dataset(
     _done(path)
 
 
+@app.command("train")
+def train(
+    dataset: Annotated[Path, typer.Option("--dataset", help="Depth dataset from render-dataset (schema e2eplan/dataset).")] = Path("dataset.h5"),
+    primitives: PrimitivesOpt = Path("primitives.h5"),
+    worlds: WorldsOpt = Path("worlds.h5"),
+    mode: Annotated[str, typer.Option("--mode", help="imitation (w/o Opt.: CE, L1 to the expert, safety, large cubes) or joint (w/ Opt.: energy + rho*sum T through the optimisation layer, safety).")] = "imitation",
+    init: Annotated[Optional[Path], typer.Option("--init", help="Start from this model (schema e2eplan/model); joint mode starts from the imitation model.")] = None,
+    out: Annotated[Path, typer.Option("--out", help="Output model (schema e2eplan/model).")] = Path("model.h5"),
+    live: Annotated[Optional[Path], typer.Option("--live", help="Folder of the training curves (DVCLive layout; default: <out stem>_live beside --out).")] = None,
+    device: Annotated[Optional[str], typer.Option("--device", help="torch device (default: cuda when present, else cpu).")] = None,
+    preset: PresetOpt = None,
+    params: ParamsOpt = None,
+    set_: SetOpt = None,
+    png: Annotated[Optional[Path], typer.Option("--png", help="Also plot the training history.")] = None,
+    debug: DebugOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Train the planner network (imitation or joint); under torchrun, DDP over the processes."""
+    from e2eplan.train.config import Mode
+
+    try:
+        mode_ = Mode(mode)
+    except ValueError:
+        raise ConfigError(f"--mode must be imitation or joint, got {mode!r}") from None
+    p = _params(preset, params, set_)
+    if init is not None:
+        _input(init, "--init")
+    from e2eplan.train import stage
+
+    path = stage.main(p, _input(dataset, "--dataset"), _input(primitives, "--primitives"), _input(worlds, "--worlds"), mode_, out,
+                      init=init, live=live, device=device, quiet=quiet)
+    if os.environ.get("RANK", "0") != "0":
+        return
+    if png is not None:
+        from e2eplan.train.plot import save_history_png
+
+        save_history_png(path, png)
+    _done(path)
+
+
 # ----------------------------------------------------------------------------- tools
 
 
@@ -197,7 +237,7 @@ def inspect_(
     file: Annotated[Path, typer.Argument(help="Any e2eplan artifact (.h5).")],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object (schema, provenance, datasets, summary, valid, problems).")] = False,
     png: Annotated[
-        Optional[Path], typer.Option("--png", help="Write a picture: worlds (top view), experts (trajectories over the world), primitives (the library), dataset (depth images and the camera's view).")
+        Optional[Path], typer.Option("--png", help="Write a picture: worlds (top view), experts (trajectories over the world), primitives (the library), dataset (depth images and the camera's view), model (training history).")
     ] = None,
     world: Annotated[Optional[str], typer.Option("--world", help="With --png on a worlds file: which world (default: the first).")] = None,
     debug: DebugOpt = False,
@@ -302,6 +342,10 @@ def _inspect_png(file: Path, info: dict, png: Path, world: str | None) -> None:
         from e2eplan.render.preview import save_depth_preview
 
         save_depth_preview(file, _worlds_input(file, info), png)
+    elif schema == "e2eplan/model":
+        from e2eplan.train.plot import save_history_png
+
+        save_history_png(file, png)
     else:
         raise E2eplanError(f"{file}: no picture for schema {schema}")
     typer.echo(f"wrote {png}", err=True)
@@ -326,7 +370,7 @@ def _register_all_schemas() -> None:
             pass
 
 
-_SCHEMA_MODULES = ("e2eplan.world.io", "e2eplan.expert.io", "e2eplan.primitives.io", "e2eplan.render.dataset_io")
+_SCHEMA_MODULES = ("e2eplan.world.io", "e2eplan.expert.io", "e2eplan.primitives.io", "e2eplan.render.dataset_io", "e2eplan.train.io")
 
 
 # ----------------------------------------------------------------------------- entry point

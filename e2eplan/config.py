@@ -43,6 +43,7 @@ from e2eplan.expert.config import RecordExpertsConfig  # noqa: E402
 from e2eplan.primitives.config import BuildPrimitivesConfig  # noqa: E402
 from e2eplan.render.config import RenderDatasetConfig  # noqa: E402
 from e2eplan.world.config import GenWorldsConfig  # noqa: E402
+from e2eplan.train.config import TrainConfig  # noqa: E402
 
 
 @dataclass
@@ -79,6 +80,8 @@ class Params:
     """build-primitives: the k-means motion-primitive library."""
     render_dataset: RenderDatasetConfig = field(default_factory=RenderDatasetConfig)
     """render-dataset: depth images and labels."""
+    train: TrainConfig = field(default_factory=TrainConfig)
+    """train: the planner network, imitation and joint modes."""
 
 
 # --------------------------------------------------------------------------- docs

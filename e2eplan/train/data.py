@@ -1,0 +1,228 @@
+"""Samples of one split in memory, with each sample's obstacles in its local frame (DESIGN §6, §7).
+
+Order of calls: :func:`check_inputs` (dataset, primitives and worlds belong together) →
+:func:`primitive_mask` (which primitives the network may choose) → :func:`load_split` per split
+→ :class:`SampleSet` batches.
+
+Frames: inputs and labels are in the sample's planning frame (origin the start position, x along
+the start yaw, z up). The *local obstacle frame* has the planning axes and its origin on the
+ground below the robot: p_local = p_plan + (0, 0, z_start). The sample's obstacles (only those
+that can matter, see :func:`region_radius`) are moved into it once, at load time, so the
+safety loss and the exact cube check never rotate anything per step.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from e2eplan.artifacts import open_artifact
+from e2eplan.errors import ArtifactError
+from e2eplan.expert.io import SPLIT_CODES
+from e2eplan.geometry import World
+from e2eplan.geometry.sdf_torch import pad_worlds
+from e2eplan.primitives.io import PrimitiveLibrary
+from e2eplan.render.camera import Camera
+from e2eplan.render.dataset_io import DATASET_SCHEMA, DepthDataset, read_dataset
+from e2eplan.train.config import Unseen
+from e2eplan.world.io import WORLDS_SCHEMA, read_worlds
+
+
+# --------------------------------------------------------------------------- frames
+
+
+def planning_yaw(quaternion_xyzw: np.ndarray) -> np.ndarray:
+    """Start yaw ψ (S,) of the planning frame from the dataset's flatness attitude (S, 4) x y z w.
+
+    :func:`e2eplan.frames.flatness_quaternion` builds y_b = normalise(z_b × x_c) from the heading
+    x_c = (cos ψ, sin ψ, 0), so x_c is the horizontal unit vector orthogonal to y_b:
+    ±(y_b,y, −y_b,x, 0), the sign that makes it agree with x_b.
+    """
+    from e2eplan.frames import quaternion_to_rotation
+
+    R = quaternion_to_rotation(np.asarray(quaternion_xyzw, dtype=np.float64))
+    x_b, y_b = R[..., :, 0], R[..., :, 1]
+    hx, hy = y_b[..., 1], -y_b[..., 0]
+    sign = np.where(hx * x_b[..., 0] + hy * x_b[..., 1] >= 0, 1.0, -1.0)
+    return np.arctan2(sign * hy, sign * hx)
+
+
+def region_radius(primitives: np.ndarray, max_offset: float, h_max: float, drone_radius: float) -> float:
+    """Radius (m) around the start beyond which no obstacle can touch any cube the network can output.
+
+    A cube centre lies within √3·max_offset of a primitive point; every point of the cube (and
+    every octant centre of the safety loss, with its margin) within √3·h_max of that; an obstacle
+    farther than r from all of them neither meets an inflated cube nor changes the safety loss.
+    """
+    reach = float(np.linalg.norm(primitives, axis=-1).max()) if primitives.size else 0.0
+    return reach + math.sqrt(3.0) * (max_offset + h_max) + drone_radius + 0.5
+
+
+def local_obstacles(world: World, position: np.ndarray, yaw: float, radius: float) -> World:
+    """The obstacles of ``world`` within ``radius`` (m) of ``position``, in the local obstacle frame.
+
+    Columns and rings keep their radii; their horizontal positions are rotated by −ψ about the
+    start and rings' yaws become yaw − ψ; heights stay world heights (the frame's origin is on the
+    ground), so the ground and the ceiling are unchanged.
+    """
+    c, s = math.cos(yaw), math.sin(yaw)
+    px, py = float(position[0]), float(position[1])
+
+    def to_local(x, y):
+        dx, dy = x - px, y - py
+        return c * dx + s * dy, -s * dx + c * dy
+
+    cols = world.columns.copy()
+    if len(cols):
+        cols[:, 0], cols[:, 1] = to_local(cols[:, 0], cols[:, 1])
+        cols = cols[np.hypot(cols[:, 0], cols[:, 1]) - cols[:, 2] <= radius]
+    rings = world.rings.copy()
+    if len(rings):
+        rings[:, 0], rings[:, 1] = to_local(rings[:, 0], rings[:, 1])
+        rings[:, 3] = rings[:, 3] - yaw
+        d = np.linalg.norm(rings[:, :3] - np.array([0.0, 0.0, float(position[2])]), axis=1)
+        rings = rings[d - rings[:, 4] - rings[:, 5] <= radius]
+    return World(columns=cols, rings=rings, size=world.size)
+
+
+# --------------------------------------------------------------------------- primitives
+
+
+def seen_primitives(primitives: np.ndarray, camera: Camera, margin_deg: float = 0.0) -> np.ndarray:
+    """(K,) bool: the primitive's end (planning frame) lies within hfov/2 + margin of the camera axis, horizontally."""
+    end = np.asarray(primitives)[:, -1, :]
+    bearing = np.degrees(np.abs(np.arctan2(end[:, 1], end[:, 0])))
+    return bearing <= camera.hfov_deg / 2.0 + margin_deg
+
+
+def primitive_mask(lib: PrimitiveLibrary, camera: Camera, policy: Unseen, margin_deg: float, min_count: int) -> np.ndarray:
+    """(K,) bool: the primitives the network may choose (all with 'keep'; seen and not rare with 'drop')."""
+    if policy is Unseen.KEEP:
+        return np.ones(lib.k, dtype=bool)
+    mask = seen_primitives(lib.primitives, camera, margin_deg) & (lib.counts >= min_count)
+    if not mask.any():
+        raise ArtifactError(f"{lib.path}: with train.unseen='drop' no primitive is left (none is seen and has {min_count}+ train trajectories)")
+    return mask
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+def _inputs_attr(path: str | os.PathLike, schema) -> tuple[dict, str]:
+    with open_artifact(path, schema) as f:
+        return json.loads(f.attrs.get("inputs", "{}")), str(f.attrs.get("content_sha256", ""))
+
+
+def check_inputs(dataset: str | os.PathLike, lib: PrimitiveLibrary, worlds: str | os.PathLike, *, pieces: int, lam: int, horizon: float) -> None:
+    """Refuse inputs that do not belong together, naming the setting (one-line ArtifactError).
+
+    The library must have the dataset's K and Nλ and be the very primitives file the dataset was
+    rendered with (content hash); the worlds file must be the dataset's; the dataset needs train
+    and val samples; the common settings (pieces, λ, horizon) must match.
+    """
+    from e2eplan.artifacts import require_attr_match
+
+    inputs, _ = _inputs_attr(dataset, DATASET_SCHEMA)
+    with open_artifact(dataset, DATASET_SCHEMA) as f:
+        k, n_points, d_horizon = int(f.attrs["k"]), int(f.attrs["n_points"]), float(f.attrs["horizon"])
+        split = f["split"][()]
+    require_attr_match(lib.path, "K (primitives) against the dataset's", k, lib.k)
+    require_attr_match(lib.path, "Nλ (points per primitive) against the dataset's", n_points, lib.n_points)
+    lib.require_compatible(pieces=pieces, lam=lam, horizon=horizon)
+    require_attr_match(dataset, "horizon", float(horizon), d_horizon)
+    want = (inputs.get("primitives") or {}).get("content_sha256")
+    with open_artifact(lib.path, "e2eplan/primitives") as f:
+        have = str(f.attrs.get("content_sha256", ""))
+    if want and want != have:
+        raise ArtifactError(f"{lib.path}: not the primitives the dataset {dataset} was rendered with (content hash {have[:12]}…, dataset names {want[:12]}…)")
+    want_w = (inputs.get("worlds") or {}).get("content_sha256")
+    _, have_w = _inputs_attr(worlds, WORLDS_SCHEMA)
+    if want_w and want_w != have_w:
+        raise ArtifactError(f"{worlds}: not the worlds the dataset {dataset} was rendered from (content hash {have_w[:12]}…, dataset names {want_w[:12]}…)")
+    for name in ("train", "val"):
+        if not np.any(split == SPLIT_CODES[name]):
+            raise ArtifactError(f"{dataset}: no {name} samples (split code {SPLIT_CODES[name]}); training needs train and val splits")
+
+
+# --------------------------------------------------------------------------- samples
+
+
+@dataclass
+class SampleSet(torch.utils.data.Dataset):
+    """One split's samples as tensors (float32 unless noted); index rows with :meth:`batch`."""
+
+    rows: np.ndarray
+    """(S,) row of each sample in dataset.h5."""
+    depth_mm: torch.Tensor
+    """(S, H, W) depth in stored units (millimetres), int16 when it fits (half the memory of int32), else int32."""
+    velocity: torch.Tensor
+    """(S, 3) planning frame."""
+    acceleration: torch.Tensor
+    """(S, 3) planning frame."""
+    goal: torch.Tensor
+    """(S, 3) planning frame."""
+    label_primitive: torch.Tensor
+    """(S,) int64."""
+    label_points: torch.Tensor
+    """(S, Nλ, 3) planning frame."""
+    z_start: torch.Tensor
+    """(S,) start height (m): planning → local obstacle frame is + (0, 0, z_start)."""
+    obstacles: tuple[torch.Tensor, ...]
+    """Padded local obstacles (columns (S, n, 4), col_mask (S, n), rings (S, m, 6), ring_mask (S, m), size (S, 3))."""
+    local_worlds: list[World]
+    """Each sample's local obstacles (numpy, for the exact cube check)."""
+    depth_scale: float
+    """Metres per depth unit."""
+
+    def __len__(self) -> int:
+        return int(self.rows.shape[0])
+
+    def __getitem__(self, i: int) -> dict:
+        return self.batch(np.array([i]))
+
+    def batch(self, idx: np.ndarray | torch.Tensor, device: torch.device | str = "cpu") -> dict[str, torch.Tensor | tuple]:
+        """The samples ``idx`` as a dict of tensors on ``device`` (depth in metres)."""
+        idx = torch.as_tensor(np.asarray(idx), dtype=torch.long)
+        out = {
+            "depth": self.depth_mm[idx].to(torch.float32) * self.depth_scale,
+            "velocity": self.velocity[idx], "acceleration": self.acceleration[idx], "goal": self.goal[idx],
+            "label_primitive": self.label_primitive[idx], "label_points": self.label_points[idx],
+            "z_start": self.z_start[idx],
+        }
+        out = {k: v.to(device) for k, v in out.items()}
+        out["obstacles"] = tuple(t[idx].to(device) for t in self.obstacles)
+        return out
+
+
+def load_split(data: DepthDataset, split: str, worlds: list[World], radius: float, keep: np.ndarray | None = None) -> SampleSet:
+    """The samples of ``split`` (whose label primitive is in ``keep`` (K,) bool, if given) as a :class:`SampleSet`."""
+    rows = np.flatnonzero(data.split == SPLIT_CODES[split])
+    if keep is not None:
+        rows = rows[keep[data.label_primitive[rows]]]
+    yaw = planning_yaw(data.quaternion[rows])
+    local = [local_obstacles(worlds[int(data.world[r])], data.position[r], float(y), radius) for r, y in zip(rows, yaw)]
+    if local:
+        obstacles = pad_worlds(local, dtype=torch.float32)
+    else:
+        obstacles = (torch.zeros(0, 0, 4), torch.zeros(0, 0, dtype=torch.bool), torch.zeros(0, 0, 6), torch.zeros(0, 0, dtype=torch.bool), torch.zeros(0, 3))
+    f32 = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
+    depth = data.depth[rows] if data.depth is not None else np.zeros((len(rows), data.camera.height, data.camera.width), np.uint16)
+    return SampleSet(
+        rows=rows,
+        depth_mm=torch.as_tensor(depth.astype(np.int16 if depth.size == 0 or int(depth.max()) < 2**15 else np.int32)),
+        velocity=f32(data.velocity[rows]), acceleration=f32(data.acceleration[rows]), goal=f32(data.goal[rows]),
+        label_primitive=torch.as_tensor(data.label_primitive[rows].astype(np.int64)),
+        label_points=f32(data.label_points[rows]),
+        z_start=f32(data.position[rows, 2]),
+        obstacles=obstacles, local_worlds=local, depth_scale=float(data.depth_scale),
+    )
+
+
+def read_inputs(dataset: str | os.PathLike, worlds: str | os.PathLike) -> tuple[DepthDataset, list[World]]:
+    """The dataset (with images) and the worlds in the dataset's index order."""
+    return read_dataset(dataset), [rec.world for rec in read_worlds(worlds)]

@@ -1,0 +1,161 @@
+"""Stage train: ``main(params, dataset, primitives, worlds, mode, out, init=None)`` writes model.h5.
+
+1. Check that dataset, primitives and worlds belong together (K, Nλ, content hashes, splits).
+2. Build the network (or read ``init``: its architecture and weights; joint mode starts from the
+   imitation model this way), seeded; choose the primitives it may use (``train.unseen``).
+3. Train the mode's epochs (DDP when started by torchrun), validating after every epoch; keep the
+   state with the lowest validation loss.
+4. Evaluate the kept state on all val samples and on the seen-primitive ones; write model.h5
+   (rank 0) and the training curves (DVCLive layout, ``live``).
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from e2eplan.config import Params, stage_config
+from e2eplan.errors import ArtifactError
+from e2eplan.model.config import Architecture, InputNorm
+from e2eplan.model.network import PlannerNet
+from e2eplan.primitives.io import read_primitives
+from e2eplan.train import data as tdata
+from e2eplan.train.checkpoint import load_network, write_model
+from e2eplan.train.config import Mode, TrainConfig, Unseen
+from e2eplan.train.live import LiveLog
+from e2eplan.train.loop import Objective, Trainer, distributed_context, evaluate
+
+log = logging.getLogger(__name__)
+
+
+def inference_options():
+    """Solver options of validation and of the planner (:func:`e2eplan.model.planner.inference_options`)."""
+    from e2eplan.model.planner import inference_options as opts
+
+    return opts()
+
+
+def default_live_dir(out: str | os.PathLike) -> Path:
+    """Where the curves of ``out`` go by default: ``<out without suffix>_live/`` beside it."""
+    out = Path(out)
+    return out.with_name(out.stem + "_live")
+
+
+def build_architecture(params: Params, k: int, n_points: int) -> Architecture:
+    """The architecture of a new network for this configuration and library."""
+    c = params.common
+    norm = InputNorm(near=c.camera.near, far=c.camera.far, velocity=c.limits.v_max, acceleration=c.limits.a_max, horizon=c.horizon)
+    return Architecture(network=params.train.network, norm=norm, k=k, n_points=n_points, height=c.camera.height, width=c.camera.width)
+
+
+def _check_init(net: PlannerNet, init: Path, k: int, n_points: int, camera, primitives: np.ndarray) -> None:
+    a = net.arch
+    for what, want, have in (("K", k, a.k), ("Nλ", n_points, a.n_points), ("image height", camera.height, a.height), ("image width", camera.width, a.width)):
+        if want != have:
+            raise ArtifactError(f"{init}: incompatible {what}: the dataset has {want}, the --init model {have}")
+    if not np.allclose(net.primitives.numpy(), primitives, atol=1e-5):
+        raise ArtifactError(f"{init}: the --init model was trained with another primitive library than {primitives.shape[0]} primitives given")
+
+
+def main(params: Params, dataset: str | os.PathLike, primitives: str | os.PathLike, worlds: str | os.PathLike, mode: Mode | str,
+         out: str | os.PathLike, *, init: str | os.PathLike | None = None, live: str | os.PathLike | None = None,
+         device: str | None = None, quiet: bool = False) -> Path:
+    """Train one mode and write the model to ``out`` (rank 0 under DDP). Returns ``out``."""
+    mode = Mode(mode)
+    cfg: TrainConfig = params.train
+    common = params.common
+    out = Path(out)
+    lib = read_primitives(primitives)
+    tdata.check_inputs(dataset, lib, worlds, pieces=common.pieces, lam=common.lam, horizon=common.horizon)
+    ctx = distributed_context(device)
+    torch.manual_seed(cfg.seed)
+    mask = tdata.primitive_mask(lib, common.camera, cfg.unseen_policy, cfg.fov_margin_deg, cfg.min_primitive_count)
+    if init is not None:
+        net, _ = load_network(init)
+        _check_init(net, Path(init), lib.k, lib.n_points, common.camera, lib.primitives)
+        net.primitive_mask.copy_(torch.as_tensor(mask))
+        net.train()
+    else:
+        net = PlannerNet(build_architecture(params, lib.k, lib.n_points), lib.primitives, mask)
+    net = net.to(ctx.device)
+    ds, world_list = tdata.read_inputs(dataset, worlds)
+    if ds.camera.height != net.arch.height or ds.camera.width != net.arch.width:
+        raise ArtifactError(f"{dataset}: images are {ds.camera.height}x{ds.camera.width}, the network expects {net.arch.height}x{net.arch.width}")
+    nc = net.arch.network
+    radius = tdata.region_radius(lib.primitives, nc.max_offset, nc.h_max, common.drone_radius)
+    keep = mask if cfg.unseen_policy is Unseen.DROP else None
+    train = tdata.load_split(ds, "train", world_list, radius, keep)
+    val = tdata.load_split(ds, "val", world_list, radius, keep)
+    if len(train) == 0 or len(val) == 0:
+        raise ArtifactError(f"{dataset}: no train or val samples left after dropping unseen primitives")
+
+    layer = None
+    if mode is Mode.JOINT:
+        from e2eplan.opt.layer import CubeTrajectoryLayer
+
+        layer = CubeTrajectoryLayer(pieces=common.pieces, lam=common.lam, limits=common.limits, rho=common.rho, polish_steps=cfg.layer_polish_steps)
+    objective = Objective(mode, cfg, common.drone_radius, common.rho, layer)
+    trainer = Trainer(net, mode, cfg, objective, ctx)
+    options = inference_options()
+    ev = dict(batch=cfg.eval_batch, drone_radius=common.drone_radius, limits=common.limits, rho=common.rho, pieces=common.pieces, options=options)
+    live_log = LiveLog(live if live is not None else default_live_dir(out)) if ctx.main else None
+    schedule = trainer.schedule
+    if ctx.main and not quiet:
+        print(f"train --mode {mode.value}: {len(train)} train / {len(val)} val samples, {int(mask.sum())} of {lib.k} primitives, "
+              f"{schedule.epochs} epochs of batch {schedule.batch}, {ctx.world} process(es) on {ctx.device}", file=sys.stderr)
+
+    from e2eplan.parallel import progress_bar
+
+    history: list[dict] = []
+    best, best_loss, best_epoch = copy.deepcopy(net.state_dict()), float("inf"), -1
+    with progress_bar("samples", disable=quiet or not ctx.main) as bar:
+        for epoch in range(schedule.epochs):
+            lr = trainer.opt.param_groups[0]["lr"]
+            task = bar.add_task(f"{mode.value} epoch {epoch + 1}/{schedule.epochs}", total=None, rate="")
+
+            def on_step(i, n, loss, rate, task=task):
+                bar.update(task, completed=i, total=n, rate=f"loss {loss:.4g}  {rate:.0f} samples/s")
+
+            train_m, rate = trainer.train_epoch(train, epoch, on_step)
+            val_m = evaluate(net, val, objective, ctx, **ev)
+            history.append({"epoch": epoch, "lr": lr, "train": train_m, "val": val_m})
+            if live_log is not None:
+                live_log.log(epoch, "train", {**train_m, "samples_per_s": rate})
+                live_log.log(epoch, "val", val_m)
+            if ctx.main and not quiet:
+                bar.console.print(f"epoch {epoch + 1}: train loss {train_m['loss']:.4g}  val loss {val_m['loss']:.4g}  top1 {val_m['top1']:.3f}  "
+                                  f"centre err {val_m['center_error']:.3f} m  safe {val_m['safe']:.3f}  energy {val_m['energy']:.3g}  {rate:.0f} samples/s")
+            if val_m["loss"] < best_loss:
+                best, best_loss, best_epoch = copy.deepcopy(net.state_dict()), val_m["loss"], epoch
+    net.load_state_dict(best)
+    val_all = tdata.load_split(ds, "val", world_list, radius, None)
+    final = {"val_all": evaluate(net, val_all, objective, ctx, **ev)}
+    seen = mask[ds.label_primitive[val_all.rows]]
+    final["val_seen"] = evaluate(net, _subset(val_all, np.flatnonzero(seen)), objective, ctx, **ev) if seen.any() else {}
+    if ctx.main:
+        if live_log is not None:
+            live_log.log(schedule.epochs, "final_val_all", final["val_all"])
+        inputs = {"dataset": dataset, "primitives": primitives, "worlds": worlds}
+        if init is not None:
+            inputs["init"] = init
+        write_model(out, net.cpu(), mode=mode.value, history=history, best_epoch=best_epoch, final=final,
+                    config={**stage_config(params, "common", "train"), "mode": mode.value}, inputs=inputs)
+    if ctx.distributed:
+        torch.distributed.barrier()
+    return out
+
+
+def _subset(s: tdata.SampleSet, idx: np.ndarray) -> tdata.SampleSet:
+    """The rows ``idx`` of a sample set (same types)."""
+    t = torch.as_tensor(idx, dtype=torch.long)
+    return tdata.SampleSet(
+        rows=s.rows[idx], depth_mm=s.depth_mm[t], velocity=s.velocity[t], acceleration=s.acceleration[t], goal=s.goal[t],
+        label_primitive=s.label_primitive[t], label_points=s.label_points[t], z_start=s.z_start[t],
+        obstacles=tuple(o[t] for o in s.obstacles), local_worlds=[s.local_worlds[i] for i in idx], depth_scale=s.depth_scale,
+    )
