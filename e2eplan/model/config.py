@@ -27,8 +27,8 @@ class NetworkConfig:
     """Hidden width of the primitive and corridor heads."""
     max_offset: float = param(2.0, gt=0.0, le=20.0)
     """Bound (m) of each coordinate of the corridor head's offset from a primitive point: |Δ| < max_offset."""
-    h_min: float = param(0.2, gt=0.0, le=10.0)
-    """Smallest cube half side (m) the corridor head outputs."""
+    h_min: float = param(0.5, gt=0.0, le=10.0)
+    """Smallest cube half side (m) the corridor head outputs (below ~0.5 m the layer's soft cube penalties let the trajectory leave the cubes by more than the feasibility tolerance)."""
     h_max: float = param(2.0, gt=0.0, le=20.0)
     """Largest cube half side (m) the corridor head outputs."""
 

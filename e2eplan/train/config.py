@@ -35,7 +35,7 @@ class Schedule:
     """Passes over the train samples (or over ``samples_per_epoch`` of them)."""
     batch: int = param(64, ge=1, le=65536)
     """Global batch size (split evenly over DDP processes; must be divisible by their number)."""
-    lr: float = param(1e-3, gt=0.0, le=1.0)
+    lr: float = param(2e-3, gt=0.0, le=1.0)
     """Adam learning rate (cosine-annealed to lr/20 over the epochs)."""
     samples_per_epoch: int = param(0, ge=0)
     """Train samples drawn (without replacement) per epoch; 0 = all."""
@@ -51,7 +51,7 @@ class LossWeights:
     """L1 (m) from the cube centres to the expert's constraint points (imitation)."""
     safety: float = param(5.0, ge=0.0)
     """Safety loss (m): certified clearance of every cube from the obstacles inflated by the drone radius (both modes)."""
-    size: float = param(0.2, ge=0.0)
+    size: float = param(1.0, ge=0.0)
     """Large-cube term, mean (h_max − h)/(h_max − h_min) (imitation)."""
     joint_primitive: float = param(1.0, ge=0.0)
     """Cross-entropy in joint mode (keeps the shared encoder's classifier; 0 drops it as the paper's joint loss does)."""

@@ -217,13 +217,19 @@ class Trainer:
 # --------------------------------------------------------------------------- evaluation
 
 
+def _select(batch: dict, keep: torch.Tensor) -> dict:
+    """The rows ``keep`` (B,) bool of a batch dict."""
+    return {k: (tuple(t[keep] for t in v) if isinstance(v, tuple) else v[keep]) for k, v in batch.items()}
+
+
 @torch.no_grad()
 def evaluate(net: PlannerNet, data: SampleSet, objective: Objective, ctx: DistContext, *, batch: int = 256,
              drone_radius: float, limits, rho: float, pieces: int, options, exact: bool = True) -> dict[str, float]:
     """Validation metrics over ``data`` (this rank's share, all-reduced).
 
     ``loss`` is the mode's training loss (label-primitive corridor; in joint mode the trajectory
-    term comes from the fast solver, without polish). The rest is measured the planner's way, on
+    term comes from the fast solver, without polish) over the samples whose label primitive the
+    network may choose. The rest is measured the planner's way, on
     the corridor of the top-1 primitive: ``top1`` / ``top3`` accuracy of the primitive, ``center_error``
     mean distance (m) from the cube centres to the expert's points, ``safe`` share of samples
     whose Nλ cubes are all safe (exact box test against the obstacles inflated by the drone
@@ -236,7 +242,7 @@ def evaluate(net: PlannerNet, data: SampleSet, objective: Objective, ctx: DistCo
 
     net.eval()
     rows = np.arange(len(data))[ctx.rank :: ctx.world]
-    s: dict[str, float] = {k: 0.0 for k in ("loss", "top1", "top3", "center_error", "safe", "certified", "half", "opt_ok", "energy", "objective", "samples")}
+    s: dict[str, float] = {k: 0.0 for k in ("loss", "loss_samples", "top1", "top3", "center_error", "safe", "certified", "half", "opt_ok", "energy", "objective", "samples")}
     for i in range(0, len(rows), batch):
         idx = rows[i : i + batch]
         b = data.batch(idx, ctx.device)
@@ -247,9 +253,12 @@ def evaluate(net: PlannerNet, data: SampleSet, objective: Objective, ctx: DistCo
         pred = top[:, 0]
         centers, half = net.corridor(latent, pred)
         head = head_state(b)
-        # the mode's loss on the label corridor
+        # the mode's loss on the label corridor, over the samples whose label the network may choose
+        kept = net.primitive_mask[label]
+        s["loss_samples"] += float(kept.sum())
         if objective.mode is Mode.IMITATION:
-            s["loss"] += float(objective(net, b).total) * len(idx)
+            if bool(kept.any()):
+                s["loss"] += float(objective(net, _select(b, kept)).total) * float(kept.sum())
         else:
             lc, lh = net.corridor(latent, label)
             res = plan_in_cubes_batch(head.double().cpu().numpy(), None, lc.double().cpu().numpy(), lh.double().cpu().numpy(), limits, rho=rho, options=options, pieces=pieces)
@@ -257,7 +266,7 @@ def evaluate(net: PlannerNet, data: SampleSet, objective: Objective, ctx: DistCo
             safety_l = losses.safety_loss(to_local(lc, b), lh, b["obstacles"], drone_radius)
             ce = losses.primitive_loss(logits, label)
             per = objective.w.joint_primitive * ce.cpu().numpy() + objective.w.energy * traj + objective.w.safety * safety_l.cpu().numpy()
-            s["loss"] += float(per.sum())
+            s["loss"] += float(per[kept.cpu().numpy()].sum())
         s["top1"] += float((pred == label).sum())
         s["top3"] += float((top == label[:, None]).any(-1).sum())
         s["center_error"] += float(torch.linalg.vector_norm(centers - b["label_points"], dim=-1).mean(-1).sum())
@@ -277,7 +286,9 @@ def evaluate(net: PlannerNet, data: SampleSet, objective: Objective, ctx: DistCo
     s = _all_reduce(s, ctx)
     n = max(s.pop("samples"), 1.0)
     n_ok = max(s["opt_ok"], 1.0)
+    loss = s.pop("loss") / max(s.pop("loss_samples"), 1.0)
     out = {k: v / n for k, v in s.items() if k not in ("energy", "objective")}
+    out["loss"] = loss
     out["energy"] = s["energy"] / n_ok
     out["objective"] = s["objective"] / n_ok
     out["samples"] = n

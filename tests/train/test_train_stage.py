@@ -1,0 +1,144 @@
+"""The train stage: loss goes down, joint gradients reach the encoder, model.h5 round trip and refusals."""
+
+import json
+import pickle
+import shutil
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+import torch
+from conftest import train_params
+
+from e2eplan.errors import ArtifactError
+from e2eplan.primitives.io import read_primitives
+from e2eplan.train import data as tdata
+from e2eplan.train.checkpoint import load_network
+from e2eplan.train.config import Mode
+from e2eplan.train.loop import DistContext, Objective, Trainer
+from e2eplan.train.stage import build_architecture
+
+
+def _sets(tiny_data, params):
+    from e2eplan.model.network import PlannerNet
+
+    lib = read_primitives(tiny_data["primitives"])
+    torch.manual_seed(0)
+    net = PlannerNet(build_architecture(params, lib.k, lib.n_points), lib.primitives)
+    ds, worlds = tdata.read_inputs(tiny_data["dataset"], tiny_data["worlds"])
+    radius = tdata.region_radius(lib.primitives, 2.0, 2.0, 0.25)
+    return net, tdata.load_split(ds, "train", worlds, radius), tdata.load_split(ds, "val", worlds, radius)
+
+
+def test_a_few_imitation_steps_lower_the_loss(tiny_data):
+    p = train_params("train.imitation.lr=0.003")
+    net, train, _ = _sets(tiny_data, p)
+    ctx = DistContext(0, 1, torch.device("cpu"))
+    objective = Objective(Mode.IMITATION, p.train, 0.25, 10.0)
+    batch = train.batch(np.arange(len(train)))
+    before = float(objective(net, batch).total.detach())
+    trainer = Trainer(net, Mode.IMITATION, p.train, objective, ctx)
+    for epoch in range(12):
+        trainer.train_epoch(train, epoch)
+    after = float(objective(net, batch).total.detach())
+    assert after < 0.9 * before, (before, after)
+
+
+def test_joint_gradients_reach_the_encoder(tiny_data, imitation_model):
+    from e2eplan.opt.layer import CubeTrajectoryLayer
+
+    net, _ = load_network(imitation_model)  # joint mode starts from the imitation model
+    net.train()
+    _, train, _ = _sets(tiny_data, train_params())
+    batch = train.batch(np.arange(4))
+    # the trajectory term alone (no cross-entropy, no safety): its gradient goes through the layer
+    p = train_params("train.weights.joint_primitive=0", "train.weights.safety=0")
+    objective = Objective(Mode.JOINT, p.train, 0.25, 10.0, CubeTrajectoryLayer(pieces=4, lam=5))
+    parts = objective(net, batch)
+    assert parts.sums["converged"] >= 3 and parts.sums["objective"] > 0
+    parts.total.backward()
+    g = net.encoder.depth.conv[0].weight.grad
+    assert g is not None and torch.isfinite(g).all() and float(g.abs().sum()) > 0
+    assert float(net.primitive_head.mlp[-1].weight.grad.abs().sum()) == 0.0  # only the CE reaches the classifier
+
+
+def test_model_file_round_trip_gives_identical_outputs(tiny_data, imitation_model):
+    net, mf = load_network(imitation_model)
+    net2, _ = load_network(imitation_model)
+    _, _, val = _sets(tiny_data, train_params())
+    b = val.batch(np.arange(len(val)))
+    with torch.no_grad():
+        out1 = net(b["depth"], b["velocity"], b["acceleration"], b["goal"])
+        out2 = net2(b["depth"], b["velocity"], b["acceleration"], b["goal"])
+    for a, c in zip(out1, out2):
+        assert torch.equal(a, c)
+    # weights are exactly what was trained: the file's best-epoch record and its final metrics agree
+    assert mf.mode == "imitation" and len(mf.history) == 2 and 0 <= mf.best_epoch < 2
+    best = mf.history[mf.best_epoch]["val"]
+    assert mf.final["val_seen"]["top1"] == pytest.approx(best["top1"])
+
+
+def test_pickled_weights_and_wrong_schema_are_refused(tmp_path, tiny_data, imitation_model):
+    bad = tmp_path / "pickled.h5"
+    shutil.copy(imitation_model, bad)
+    with h5py.File(bad, "r+") as f:
+        name = next(iter(f["weights"]))
+        del f["weights"][name]
+        f["weights"][name] = np.void(pickle.dumps({"evil": 1}))
+    with pytest.raises(ArtifactError, match="not a plain float or bool dataset"):
+        load_network(bad)
+    with pytest.raises(ArtifactError, match="wrong schema: expected e2eplan/model, found e2eplan/primitives"):
+        load_network(tiny_data["primitives"])
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "e2eplan", *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+
+
+def _params_file(tmp_path):
+    import yaml
+
+    from e2eplan.config import to_dict
+
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(to_dict(train_params())))
+    return path
+
+
+def test_cli_refuses_bad_inputs_with_one_line_and_writes_nothing(tmp_path, tiny_data, imitation_model):
+    from render_synthetic import make_primitives
+
+    d = tiny_data
+    base = ["--dataset", str(d["dataset"]), "--primitives", str(d["primitives"]), "--worlds", str(d["worlds"]), "-q",
+            "--params", str(_params_file(tmp_path))]
+    other_k = make_primitives(d["experts"], tmp_path / "primitives-k2.h5", k=2)
+    no_val = tmp_path / "no-val.h5"
+    shutil.copy(d["dataset"], no_val)
+    with h5py.File(no_val, "r+") as f:
+        f["split"][...] = 0
+    cases = {
+        "init of another schema": (["--mode", "joint", "--init", str(d["primitives"])], "wrong schema"),
+        "primitives with another K": (["--primitives", str(other_k)], "incompatible K"),
+        "dataset without a val split": (["--dataset", str(no_val)], "no val samples"),
+        "unknown mode": (["--mode", "both"], "--mode must be imitation or joint"),
+    }
+    for what, (extra, message) in cases.items():
+        out = tmp_path / "model.h5"
+        args = base + extra
+        # later options win in typer: the case's --dataset/--primitives replace the base ones
+        proc = _cli("train", *args, "--out", str(out), cwd=tmp_path)
+        assert proc.returncode in (1, 2), what
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0], (what, proc.stderr)
+        assert not out.exists(), what
+
+
+def test_inspect_shows_the_history_and_draws_it(tmp_path, imitation_model):
+    proc = _cli("inspect", str(imitation_model), "--json", "--png", str(tmp_path / "history.png"), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads(proc.stdout)
+    assert info["valid"] and info["schema"] == "e2eplan/model"
+    assert [h["epoch"] for h in info["summary"]["history"]] == [0, 1]
+    assert (tmp_path / "history.png").read_bytes()[:4] == b"\x89PNG"
