@@ -69,3 +69,83 @@ stages:
     plots:
       - dataset.png:
           cache: false
+  train_imitation:
+    cmd: e2eplan train --dataset dataset.h5 --primitives primitives.h5 --worlds worlds.h5 --mode imitation --out model-imitation.h5 --live train_imitation --png train_imitation.png
+    deps:
+      - dataset.h5
+      - primitives.h5
+      - worlds.h5
+      - e2eplan/model
+      - e2eplan/train
+      - e2eplan/opt
+      - e2eplan/geometry
+    params:
+      - common.pieces
+      - common.lam
+      - common.limits
+      - common.rho
+      - common.drone_radius
+      - common.horizon
+      - common.camera
+      - train.network
+      - train.imitation
+      - train.weights
+      - train.unseen
+      - train.fov_margin_deg
+      - train.min_primitive_count
+      - train.weight_decay
+      - train.grad_clip
+      - train.seed
+      - train.eval_batch
+    outs:
+      - model-imitation.h5
+    metrics:
+      - train_imitation/metrics.json:
+          cache: false
+    plots:
+      - train_imitation/plots/metrics:
+          x: step
+          cache: false
+      - train_imitation.png:
+          cache: false
+  train_joint:
+    cmd: e2eplan train --dataset dataset.h5 --primitives primitives.h5 --worlds worlds.h5 --mode joint --init model-imitation.h5 --out model.h5 --live train_joint --png train_joint.png
+    deps:
+      - dataset.h5
+      - primitives.h5
+      - worlds.h5
+      - model-imitation.h5
+      - e2eplan/model
+      - e2eplan/train
+      - e2eplan/opt
+      - e2eplan/geometry
+      - e2eplan/traj
+    params:
+      - common.pieces
+      - common.lam
+      - common.limits
+      - common.rho
+      - common.drone_radius
+      - common.horizon
+      - common.camera
+      - train.joint
+      - train.weights
+      - train.unseen
+      - train.fov_margin_deg
+      - train.min_primitive_count
+      - train.weight_decay
+      - train.grad_clip
+      - train.seed
+      - train.eval_batch
+      - train.layer_polish_steps
+    outs:
+      - model.h5
+    metrics:
+      - train_joint/metrics.json:
+          cache: false
+    plots:
+      - train_joint/plots/metrics:
+          x: step
+          cache: false
+      - train_joint.png:
+          cache: false

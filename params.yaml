@@ -1,5 +1,3 @@
-# Parameters of the default pipeline (dvc repro): pipelines/default.yaml resolved with
-# 'e2eplan params --preset default --yaml'. 'e2eplan params' explains every key.
 common:
   pieces: 4
   lam: 5
@@ -105,4 +103,42 @@ render_dataset:
   depth_noise_std: 0.0
   dropout: 0.0
   seed: 0
+train:
+  network:
+    channels:
+    - 8
+    - 16
+    - 32
+    - 64
+    latent: 256
+    state_hidden: 64
+    head_hidden: 256
+    max_offset: 2.0
+    h_min: 0.5
+    h_max: 2.0
+  imitation:
+    epochs: 30
+    batch: 64
+    lr: 0.002
+    samples_per_epoch: 0
+  joint:
+    epochs: 3
+    batch: 32
+    lr: 0.0002
+    samples_per_epoch: 256
+  weights:
+    primitive: 1.0
+    center: 1.0
+    safety: 5.0
+    size: 1.0
+    joint_primitive: 1.0
+    energy: 0.05
+  unseen: drop
+  fov_margin_deg: 0.0
+  min_primitive_count: 5
+  weight_decay: 0.0001
+  grad_clip: 10.0
+  seed: 0
+  eval_batch: 256
+  layer_polish_steps: 8
 

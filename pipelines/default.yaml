@@ -5,3 +5,11 @@ gen_worlds:
 build_primitives:
   k: 100
   n_init: 4
+train:
+  imitation:
+    epochs: 30
+    batch: 64
+  joint:
+    epochs: 3
+    batch: 32
+    samples_per_epoch: 256

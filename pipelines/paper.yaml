@@ -7,3 +7,10 @@ build_primitives:
   n_init: 10
 record_experts:
   episodes_per_world: 24
+train:
+  imitation:
+    epochs: 60
+  joint:
+    epochs: 10
+    batch: 64
+    samples_per_epoch: 4096

@@ -12,3 +12,17 @@ build_primitives:
   warn_per_primitive: 1
 record_experts:
   episodes_per_world: 8
+train:
+  network:
+    channels: [4, 8, 16, 16]
+    latent: 64
+    state_hidden: 16
+    head_hidden: 64
+  imitation:
+    epochs: 2
+    batch: 32
+  joint:
+    epochs: 1
+    batch: 8
+    samples_per_epoch: 8
+  min_primitive_count: 0

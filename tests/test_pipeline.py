@@ -42,8 +42,20 @@ def test_tiny_pipeline_by_cli(tmp_path):
     assert infos["dataset"]["inputs"]["experts"]["content_sha256"] == infos["experts"]["content_sha256"]
     assert infos["primitives"]["inputs"]["experts"]["content_sha256"] == infos["experts"]["content_sha256"]
     assert infos["experts"]["inputs"]["worlds"]["content_sha256"] == infos["worlds"]["content_sha256"]
+    cli("train", "--dataset", "dataset.h5", "--primitives", "primitives.h5", "--worlds", "worlds.h5", "--mode", "imitation",
+        "--out", "model-imitation.h5", *t, cwd=tmp_path)
+    cli("train", "--dataset", "dataset.h5", "--primitives", "primitives.h5", "--worlds", "worlds.h5", "--mode", "joint",
+        "--init", "model-imitation.h5", "--out", "model.h5", *t, cwd=tmp_path)
+    models = {name: inspect(tmp_path / f"{name}.h5", tmp_path) for name in ("model-imitation", "model")}
+    for name, info in models.items():
+        assert info["valid"], (name, info["problems"])
+        assert info["inputs"]["dataset"]["content_sha256"] == infos["dataset"]["content_sha256"]
+    assert models["model"]["summary"]["mode"] == "joint" and models["model"]["inputs"]["init"]["content_sha256"] == models["model-imitation"]["content_sha256"]
+    assert len(models["model-imitation"]["summary"]["history"]) == 2
+    assert (tmp_path / "model-imitation_live" / "plots" / "metrics" / "val" / "top1.tsv").read_text().startswith("step\ttop1\n")
     cli("inspect", "experts.h5", "--png", "experts.png", cwd=tmp_path)
-    for png in ("primitives.png", "dataset.png", "experts.png"):
+    cli("inspect", "model.h5", "--png", "model.png", cwd=tmp_path)
+    for png in ("primitives.png", "dataset.png", "experts.png", "model.png"):
         assert (tmp_path / png).read_bytes()[:4] == b"\x89PNG"
 
 
@@ -61,12 +73,15 @@ def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
 
     dvc("init", "--no-scm", "-q")
     out = dvc("repro")
-    for stage in ("gen_worlds", "record_experts", "build_primitives", "render_dataset"):
+    for stage in ("gen_worlds", "record_experts", "build_primitives", "render_dataset", "train_imitation", "train_joint"):
         assert f"Running stage '{stage}'" in out
     assert inspect(tmp_path / "dataset.h5", tmp_path)["valid"]
+    assert inspect(tmp_path / "model.h5", tmp_path)["summary"]["mode"] == "joint"
+    assert json.loads((tmp_path / "train_joint" / "metrics.json").read_text())["val"]["samples"] > 0
     assert "Running stage" not in dvc("repro")  # nothing changed: nothing reruns
     (tmp_path / "params.yaml").write_text(params.replace("  k: 8\n", "  k: 6\n"))
     out = dvc("repro")
     assert "Running stage 'build_primitives'" in out and "Running stage 'render_dataset'" in out
+    assert "Running stage 'train_imitation'" in out and "Running stage 'train_joint'" in out
     assert "Running stage 'gen_worlds'" not in out and "Running stage 'record_experts'" not in out
     assert inspect(tmp_path / "primitives.h5", tmp_path)["summary"]["k"] == 6
