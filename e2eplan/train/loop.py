@@ -104,9 +104,11 @@ class LossParts:
 class Objective:
     """The training loss of one mode (DESIGN §7): weights from :class:`~e2eplan.train.config.LossWeights`."""
 
-    def __init__(self, mode: Mode, cfg: TrainConfig, drone_radius: float, rho: float, layer=None) -> None:
+    def __init__(self, mode: Mode, cfg: TrainConfig, drone_radius: float, rho: float, layer=None,
+                 half_bounds: tuple[float, float] | None = None) -> None:
+        """half_bounds: the network's (h_min, h_max) for the large-cube term (default: cfg.network's)."""
         self.mode, self.w, self.r, self.rho = mode, cfg.weights, float(drone_radius), float(rho)
-        self.h_min, self.h_max = cfg.network.h_min, cfg.network.h_max
+        self.h_min, self.h_max = half_bounds if half_bounds is not None else (cfg.network.h_min, cfg.network.h_max)
         self.layer = layer
         if mode is Mode.JOINT and layer is None:
             raise ValueError("joint mode needs the optimisation layer")

@@ -100,7 +100,7 @@ def main(params: Params, dataset: str | os.PathLike, primitives: str | os.PathLi
         from e2eplan.opt.layer import CubeTrajectoryLayer
 
         layer = CubeTrajectoryLayer(pieces=common.pieces, lam=common.lam, limits=common.limits, rho=common.rho, polish_steps=cfg.layer_polish_steps)
-    objective = Objective(mode, cfg, common.drone_radius, common.rho, layer)
+    objective = Objective(mode, cfg, common.drone_radius, common.rho, layer, half_bounds=(nc.h_min, nc.h_max))
     trainer = Trainer(net, mode, cfg, objective, ctx)
     options = inference_options()
     ev = dict(batch=cfg.eval_batch, drone_radius=common.drone_radius, limits=common.limits, rho=common.rho, pieces=common.pieces, options=options)
