@@ -133,7 +133,7 @@ train:
     size: 1.0
     joint_primitive: 1.0
     energy: 0.05
-  unseen: drop
+  unseen: keep
   fov_margin_deg: 0.0
   min_primitive_count: 5
   weight_decay: 0.0001

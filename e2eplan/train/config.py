@@ -71,7 +71,7 @@ class TrainConfig:
     """Schedule of --mode joint (starts from --init, the imitation model)."""
     weights: LossWeights = field(default_factory=LossWeights)
     """Loss weights."""
-    unseen: str = param("drop", choices=tuple(u.value for u in Unseen))
+    unseen: str = param("keep", choices=tuple(u.value for u in Unseen))
     """Primitives the camera cannot see: 'keep' them, or 'drop' them from the network's choice and their samples from the losses."""
     fov_margin_deg: float = param(0.0, ge=-90.0, le=90.0)
     """A primitive is seen when its end lies within hfov/2 + this margin of the camera axis (horizontally)."""

@@ -3,8 +3,6 @@
 import json
 import pickle
 import shutil
-import subprocess
-import sys
 
 import h5py
 import numpy as np
@@ -93,8 +91,14 @@ def test_pickled_weights_and_wrong_schema_are_refused(tmp_path, tiny_data, imita
         load_network(tiny_data["primitives"])
 
 
-def _cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "e2eplan", *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+def _cli(capsys, *args):
+    """Run the CLI in this process (as the console script would) → (exit code, stdout, stderr)."""
+    from e2eplan.cli import main
+
+    capsys.readouterr()
+    code = main([str(a) for a in args])
+    out = capsys.readouterr()
+    return code, out.out, out.err
 
 
 def _params_file(tmp_path):
@@ -107,7 +111,7 @@ def _params_file(tmp_path):
     return path
 
 
-def test_cli_refuses_bad_inputs_with_one_line_and_writes_nothing(tmp_path, tiny_data, imitation_model):
+def test_cli_refuses_bad_inputs_with_one_line_and_writes_nothing(tmp_path, capsys, tiny_data, imitation_model):
     from render_synthetic import make_primitives
 
     d = tiny_data
@@ -128,17 +132,17 @@ def test_cli_refuses_bad_inputs_with_one_line_and_writes_nothing(tmp_path, tiny_
         out = tmp_path / "model.h5"
         args = base + extra
         # later options win in typer: the case's --dataset/--primitives replace the base ones
-        proc = _cli("train", *args, "--out", str(out), cwd=tmp_path)
-        assert proc.returncode in (1, 2), what
-        lines = proc.stderr.strip().splitlines()
-        assert len(lines) == 1 and message in lines[0], (what, proc.stderr)
+        code, _, err = _cli(capsys, "train", *args, "--out", out)
+        assert code in (1, 2), what
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0], (what, err)
         assert not out.exists(), what
 
 
-def test_inspect_shows_the_history_and_draws_it(tmp_path, imitation_model):
-    proc = _cli("inspect", str(imitation_model), "--json", "--png", str(tmp_path / "history.png"), cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr
-    info = json.loads(proc.stdout)
+def test_inspect_shows_the_history_and_draws_it(tmp_path, capsys, imitation_model):
+    code, out, err = _cli(capsys, "inspect", imitation_model, "--json", "--png", tmp_path / "history.png")
+    assert code == 0, err
+    info = json.loads(out)
     assert info["valid"] and info["schema"] == "e2eplan/model"
     assert [h["epoch"] for h in info["summary"]["history"]] == [0, 1]
     assert (tmp_path / "history.png").read_bytes()[:4] == b"\x89PNG"
