@@ -122,10 +122,10 @@ train:
     lr: 0.002
     samples_per_epoch: 0
   joint:
-    epochs: 3
+    epochs: 2
     batch: 32
     lr: 0.0002
-    samples_per_epoch: 256
+    samples_per_epoch: 192
   weights:
     primitive: 1.0
     center: 1.0

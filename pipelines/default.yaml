@@ -5,11 +5,12 @@ gen_worlds:
 build_primitives:
   k: 100
   n_init: 4
+# train: ~4 min imitation + ~3 min joint on a quiet 2-core machine (the joint layer bounds it)
 train:
   imitation:
     epochs: 30
     batch: 64
   joint:
-    epochs: 3
+    epochs: 2
     batch: 32
-    samples_per_epoch: 256
+    samples_per_epoch: 192
