@@ -272,6 +272,49 @@ def fly_(
     _done(path)
 
 
+@app.command("train")
+def train(
+    dataset: Annotated[Path, typer.Option("--dataset", help="Depth dataset from render-dataset (schema e2eplan/dataset).")] = Path("dataset.h5"),
+    primitives: PrimitivesOpt = Path("primitives.h5"),
+    worlds: WorldsOpt = Path("worlds.h5"),
+    mode: Annotated[str, typer.Option("--mode", help="imitation (w/o Opt.: CE, L1 to the expert, safety, large cubes) or joint (w/ Opt.: energy + rho*sum T through the optimisation layer, safety).")] = "imitation",
+    init: Annotated[Optional[Path], typer.Option("--init", help="Start from this model (schema e2eplan/model); joint mode starts from the imitation model.")] = None,
+    out: Annotated[Path, typer.Option("--out", help="Output model (schema e2eplan/model).")] = Path("model.h5"),
+    live: Annotated[Optional[Path], typer.Option("--live", help="Folder of the training curves (DVCLive layout; default: <out stem>_live beside --out).")] = None,
+    device: Annotated[Optional[str], typer.Option("--device", help="torch device (default: cuda when present, else cpu).")] = None,
+    preset: PresetOpt = None,
+    params: ParamsOpt = None,
+    set_: SetOpt = None,
+    png: Annotated[Optional[Path], typer.Option("--png", help="Also plot the training history.")] = None,
+    debug: DebugOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Train the planner network (imitation or joint); under torchrun, DDP over the processes."""
+    from e2eplan.train.config import Mode
+
+    try:
+        mode_ = Mode(mode)
+    except ValueError:
+        raise ConfigError(f"--mode must be imitation or joint, got {mode!r}") from None
+    p = _params(preset, params, set_)
+    inputs = [_input(dataset, "--dataset"), _input(primitives, "--primitives"), _input(worlds, "--worlds")]
+    if init is not None:
+        inputs.append(_input(init, "--init"))
+    _output(out, inputs)
+    if png is not None:
+        _output(png, [*inputs, out], option="--png")
+    from e2eplan.train import stage
+
+    path = stage.main(p, *inputs[:3], mode_, out, init=init, live=live, device=device, quiet=quiet)
+    if os.environ.get("RANK", "0") != "0":
+        return
+    if png is not None:
+        from e2eplan.train.plot import save_history_png
+
+        save_history_png(path, png)
+    _done(path)
+
+
 # ----------------------------------------------------------------------------- tools
 
 
@@ -280,7 +323,7 @@ def inspect_(
     file: Annotated[Path, typer.Argument(help="Any e2eplan artifact (.h5).")],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object (schema, provenance, datasets, summary, valid, problems).")] = False,
     png: Annotated[
-        Optional[Path], typer.Option("--png", help="Write a picture: worlds (top view), experts (trajectories over the world), primitives (the library), dataset (depth images and the camera's view), rollout (the flown path).")
+        Optional[Path], typer.Option("--png", help="Write a picture: worlds (top view), experts (trajectories over the world), primitives (the library), dataset (depth images and the camera's view), rollout (the flown path), model (training history).")
     ] = None,
     world: Annotated[
         Optional[str],
@@ -436,6 +479,10 @@ def _inspect_picture(file: Path, info: dict, world: str | None, sample: int | No
         rec = find_world(_worlds_input(file, info), rollout.world)
         radius = float(((info.get("config") or {}).get("common") or {}).get("drone_radius", 0.0))
         return lambda png: save_rollout_png(rollout, rec.world, png, drone_radius=radius)
+    if schema == "e2eplan/model":
+        from e2eplan.train.plot import save_history_png
+
+        return lambda png: save_history_png(file, png)
     raise E2eplanError(f"{file}: no picture for schema {schema}")
 
 
@@ -459,7 +506,7 @@ def _register_all_schemas() -> None:
 
 
 _SCHEMA_MODULES = ("e2eplan.world.io", "e2eplan.expert.io", "e2eplan.primitives.io", "e2eplan.render.dataset_io",
-                   "e2eplan.sim.io")
+                   "e2eplan.train.io", "e2eplan.sim.io")
 
 
 # ----------------------------------------------------------------------------- entry point
