@@ -111,17 +111,31 @@ def flatness_quaternion(acceleration_world: np.ndarray, yaw: np.ndarray | float,
 
 
 def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) → unit quaternions (..., 4) x, y, z, w with w >= 0."""
+    """Rotation matrices (..., 3, 3) → unit quaternions (..., 4) x, y, z, w with w >= 0.
+
+    Shepperd's method: the square root is taken of the largest of 1 + trace and 1 + 2·R_ii − trace
+    (never of a number near zero), the other three components come from off-diagonal sums or
+    differences divided by it; accurate to rounding for every rotation, 180° turns included.
+    """
     R = np.asarray(R, dtype=np.float64)
     m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    qw = 0.5 * np.sqrt(np.maximum(0.0, 1.0 + m00 + m11 + m22))
-    qx = 0.5 * np.sqrt(np.maximum(0.0, 1.0 + m00 - m11 - m22))
-    qy = 0.5 * np.sqrt(np.maximum(0.0, 1.0 - m00 + m11 - m22))
-    qz = 0.5 * np.sqrt(np.maximum(0.0, 1.0 - m00 - m11 + m22))
-    qx = np.copysign(qx, R[..., 2, 1] - R[..., 1, 2])
-    qy = np.copysign(qy, R[..., 0, 2] - R[..., 2, 0])
-    qz = np.copysign(qz, R[..., 1, 0] - R[..., 0, 1])
-    q = np.stack([qx, qy, qz, qw], -1)
+    d21, d02, d10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
+    s01, s02, s12 = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1]
+    # 4·q_k² for k = w, x, y, z; pick the largest per matrix.
+    four_sq = np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
+    pick = np.argmax(four_sq, axis=-1)
+    r = np.sqrt(np.maximum(np.take_along_axis(four_sq, pick[..., None], -1)[..., 0], 1e-300))  # 2·|q_pick|
+    candidates = np.stack(
+        [
+            np.stack([d21, d02, d10, r * r], -1),  # w largest: (x, y, z, w)·(4w)
+            np.stack([r * r, s01, s02, d21], -1),  # x largest
+            np.stack([s01, r * r, s12, d02], -1),  # y largest
+            np.stack([s02, s12, r * r, d10], -1),  # z largest
+        ],
+        -2,
+    )
+    q = np.take_along_axis(candidates, pick[..., None, None], -2)[..., 0, :] / (2.0 * r[..., None])
+    q = np.where(q[..., 3:4] < 0, -q, q)
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
