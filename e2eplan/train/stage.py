@@ -137,7 +137,10 @@ def main(params: Params, dataset: str | os.PathLike, primitives: str | os.PathLi
     val_all = tdata.load_split(ds, "val", world_list, radius, None)
     final = {"val_all": evaluate(net, val_all, objective, ctx, **ev)}
     seen = mask[ds.label_primitive[val_all.rows]]
-    final["val_seen"] = evaluate(net, _subset(val_all, np.flatnonzero(seen)), objective, ctx, **ev) if seen.any() else {}
+    if seen.all():
+        final["val_seen"] = final["val_all"]
+    else:
+        final["val_seen"] = evaluate(net, _subset(val_all, np.flatnonzero(seen)), objective, ctx, **ev) if seen.any() else {}
     if ctx.main:
         if live_log is not None:
             live_log.log(schedule.epochs, "final_val_all", final["val_all"])
