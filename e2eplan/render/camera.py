@@ -187,3 +187,14 @@ def check_pose(position_world: np.ndarray, quaternion_xyzw: np.ndarray) -> tuple
     if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
         raise ValueError(f"quaternion_xyzw must be 4 finite numbers, not all zero, got {q.tolist()}")
     return p, q / np.linalg.norm(q)
+
+
+def augment_depth(depth_m: np.ndarray, camera: "Camera", rng: np.random.Generator, noise_std: float, dropout: float) -> np.ndarray:
+    """Depth noise N(0, (noise_std·z²)²) on returns, then pixel dropout (→ far); float32 (H, W) in [near, far]."""
+    d = np.asarray(depth_m, dtype=np.float64)
+    if noise_std > 0:
+        hit = d < camera.far
+        d = np.where(hit, d + rng.standard_normal(d.shape) * noise_std * d * d, d)
+    if dropout > 0:
+        d = np.where(rng.random(d.shape) < dropout, camera.far, d)
+    return camera.sanitize_depth(d)

@@ -28,7 +28,7 @@ from e2eplan.frames import cube_half_in_planning, flatness_quaternion, vectors_w
 from e2eplan.geometry import World
 from e2eplan.parallel import run_shards
 from e2eplan.primitives.io import PrimitiveLibrary, read_primitives
-from e2eplan.render.camera import Camera
+from e2eplan.render.camera import Camera, augment_depth
 from e2eplan.render.config import RenderDatasetConfig
 from e2eplan.render.dataset_io import DATASET_SCHEMA, DEPTH_SCALE, depth_to_mm
 from e2eplan.world.io import WORLDS_SCHEMA
@@ -159,17 +159,6 @@ def load_world(path: str | os.PathLike, index: int) -> World:
             raise ArtifactError(f"{path}: no world with index {index} ({len(names)} worlds)")
         g = f["worlds"][names[index]]
         return World(columns=g["columns"][()], rings=g["rings"][()], size=g.attrs["size"])
-
-
-def augment_depth(depth_m: np.ndarray, camera: Camera, rng: np.random.Generator, noise_std: float, dropout: float) -> np.ndarray:
-    """Depth noise N(0, (noise_std·z²)²) on returns, then pixel dropout (→ far); float32 (H, W) in [near, far]."""
-    d = np.asarray(depth_m, dtype=np.float64)
-    if noise_std > 0:
-        hit = d < camera.far
-        d = np.where(hit, d + rng.standard_normal(d.shape) * noise_std * d * d, d)
-    if dropout > 0:
-        d = np.where(rng.random(d.shape) < dropout, camera.far, d)
-    return camera.sanitize_depth(d)
 
 
 def render_task(task: RenderTask) -> np.ndarray:

@@ -43,7 +43,7 @@ from e2eplan.expert.grid import OccupancyGrid, free_threshold
 from e2eplan.expert.planner import PlannerSettings, episode_endpoints
 from e2eplan.frames import HEADING_MIN_SPEED, heading_of, yaw_quaternion
 from e2eplan.geometry import World
-from e2eplan.render.camera import Camera
+from e2eplan.render.camera import Camera, augment_depth
 from e2eplan.sim.config import SimConfig
 from e2eplan.sim.controller import control_law, mix, wrap_angle
 from e2eplan.traj.flatness import GRAVITY
@@ -281,17 +281,6 @@ def track(traj: Trajectory, sim: SimConfig, *, duration: float | None = None, ya
     return TrackResult(time=traj.t0 + dt * np.arange(n + 1), position=out_p, reference=out_r, yaw=out_y, wall_s=wall)
 
 
-def _noisy(depth: np.ndarray, camera: Camera, rng: np.random.Generator, noise_std: float, dropout: float) -> np.ndarray:
-    """Depth noise N(0, (noise_std·z²)²) on returns, NaN dropout, then NaN/inf → no return (far)."""
-    d = depth.astype(np.float64)
-    if noise_std > 0:
-        hit = d < camera.far
-        d = np.where(hit, d + rng.standard_normal(d.shape) * noise_std * d * d, d)
-    if dropout > 0:
-        d = np.where(rng.random(d.shape) < dropout, np.nan, d)
-    return camera.sanitize_depth(d)
-
-
 def episode_rng(base_seed: int, seed: int, stream: int) -> np.random.Generator:
     """Generator ``stream`` of episode ``seed`` (0: endpoints, 1: camera noise)."""
     return np.random.default_rng(np.random.SeedSequence([int(base_seed), int(seed), int(stream)]))
@@ -375,7 +364,7 @@ def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, wor
                 t0 = time.perf_counter()
                 depth = renderer.render(p, state.quaternion)
                 if sim.camera.noise_std > 0 or sim.camera.dropout > 0:
-                    depth = _noisy(depth, cam, noise_rng, sim.camera.noise_std, sim.camera.dropout)
+                    depth = augment_depth(depth, cam, noise_rng, sim.camera.noise_std, sim.camera.dropout)
                 wall["render"] += time.perf_counter() - t0
                 vstate = VehicleState(time=t, position=p, velocity=state.velocity, acceleration=traj.at(t, 2),
                                       quaternion=state.quaternion, yaw=heading_of(state.velocity, goal - p))
