@@ -40,29 +40,39 @@ def _axis_setup(a, b, origin, res, i):
     return 0, np.inf, np.inf
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _voxel_of(x, y, z, grid_origin, res):
+    """Index (ix, iy, iz) of the voxel holding the world point (x, y, z)."""
+    return (int(math.floor((x - grid_origin[0]) / res)), int(math.floor((y - grid_origin[1]) / res)),
+            int(math.floor((z - grid_origin[2]) / res)))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _mark_free(ix, iy, iz, nx, ny, nz, mark, stamp_free, stamp_hit, touched, n_touched):
+    """Stamp voxel (ix, iy, iz) free unless outside the grid or already stamped in this scan; returns n_touched."""
+    if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
+        m = mark[ix, iy, iz]
+        if m != stamp_free and m != stamp_hit:
+            mark[ix, iy, iz] = stamp_free
+            touched[n_touched, 0] = ix
+            touched[n_touched, 1] = iy
+            touched[n_touched, 2] = iz
+            n_touched += 1
+    return n_touched
+
+
 @njit(cache=True, nogil=True)
 def _traverse(grid_origin, res, nx, ny, nz, ax, ay, az, bx, by, bz, mark, stamp_free, stamp_hit, touched, n_touched):
     """Mark (free) the voxels the segment a → b crosses, the voxel of b excluded; returns n_touched."""
-    ix = int(math.floor((ax - grid_origin[0]) / res))
-    iy = int(math.floor((ay - grid_origin[1]) / res))
-    iz = int(math.floor((az - grid_origin[2]) / res))
-    ex = int(math.floor((bx - grid_origin[0]) / res))
-    ey = int(math.floor((by - grid_origin[1]) / res))
-    ez = int(math.floor((bz - grid_origin[2]) / res))
+    ix, iy, iz = _voxel_of(ax, ay, az, grid_origin, res)
+    ex, ey, ez = _voxel_of(bx, by, bz, grid_origin, res)
     sx, tx, dx = _axis_setup(ax, bx, grid_origin[0], res, ix)
     sy, ty, dy = _axis_setup(ay, by, grid_origin[1], res, iy)
     sz, tz, dz = _axis_setup(az, bz, grid_origin[2], res, iz)
     for _ in range(abs(ex - ix) + abs(ey - iy) + abs(ez - iz)):
         if ix == ex and iy == ey and iz == ez:
             break
-        if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
-            m = mark[ix, iy, iz]
-            if m != stamp_free and m != stamp_hit:
-                mark[ix, iy, iz] = stamp_free
-                touched[n_touched, 0] = ix
-                touched[n_touched, 1] = iy
-                touched[n_touched, 2] = iz
-                n_touched += 1
+        n_touched = _mark_free(ix, iy, iz, nx, ny, nz, mark, stamp_free, stamp_hit, touched, n_touched)
         if tx < ty:
             if tx < tz:
                 ix += sx
@@ -95,9 +105,7 @@ def _fuse(logodds, mark, count, blocked, static, ball, cam, dirs, rng, hit_ok, g
             continue
         for k in range(3):
             end[k] = cam[k] + dirs[r, k] * rng[r]
-        ix = int(math.floor((end[0] - grid_origin[0]) / res))
-        iy = int(math.floor((end[1] - grid_origin[1]) / res))
-        iz = int(math.floor((end[2] - grid_origin[2]) / res))
+        ix, iy, iz = _voxel_of(end[0], end[1], end[2], grid_origin, res)
         if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz and mark[ix, iy, iz] != stamp_hit:
             mark[ix, iy, iz] = stamp_hit
             touched[n, 0] = ix
@@ -110,17 +118,8 @@ def _fuse(logodds, mark, count, blocked, static, ball, cam, dirs, rng, hit_ok, g
         n = _traverse(grid_origin, res, nx, ny, nz, cam[0], cam[1], cam[2], end[0], end[1], end[2], mark,
                       stamp_free, stamp_hit, touched, n)
         if not hit_ok[r]:  # clear the end voxel too
-            ix = int(math.floor((end[0] - grid_origin[0]) / res))
-            iy = int(math.floor((end[1] - grid_origin[1]) / res))
-            iz = int(math.floor((end[2] - grid_origin[2]) / res))
-            if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
-                m = mark[ix, iy, iz]
-                if m != stamp_free and m != stamp_hit:
-                    mark[ix, iy, iz] = stamp_free
-                    touched[n, 0] = ix
-                    touched[n, 1] = iy
-                    touched[n, 2] = iz
-                    n += 1
+            ix, iy, iz = _voxel_of(end[0], end[1], end[2], grid_origin, res)
+            n = _mark_free(ix, iy, iz, nx, ny, nz, mark, stamp_free, stamp_hit, touched, n)
     flips = 0
     for t in range(n):
         ix, iy, iz = touched[t, 0], touched[t, 1], touched[t, 2]
