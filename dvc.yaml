@@ -138,6 +138,7 @@ stages:
       - train.seed
       - train.eval_batch
       - train.layer_polish_steps
+      - train.layer_retry_iterations
     outs:
       - model.h5
     metrics:

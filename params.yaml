@@ -141,7 +141,8 @@ train:
   grad_clip: 10.0
   seed: 0
   eval_batch: 256
-  layer_polish_steps: 8
+  layer_polish_steps: 20
+  layer_retry_iterations: 500
 sim:
   physics_rate: 240.0
   control_rate: 240.0

@@ -75,7 +75,8 @@ def _throughput(args) -> dict:
         net, _ = load_network(args.model)
         net.train()
         layer = CubeTrajectoryLayer(pieces=p.common.pieces, lam=p.common.lam, limits=p.common.limits, rho=p.common.rho,
-                                    polish_steps=p.train.layer_polish_steps) if mode is Mode.JOINT else None
+                                    polish_steps=p.train.layer_polish_steps,
+                                    retry_iterations=p.train.layer_retry_iterations) if mode is Mode.JOINT else None
         objective = Objective(mode, p.train, p.common.drone_radius, p.common.rho, layer,
                               half_bounds=(net.arch.network.h_min, net.arch.network.h_max))
         trainer = Trainer(net, mode, p.train, objective, ctx)

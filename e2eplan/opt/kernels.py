@@ -27,6 +27,7 @@ from numba import njit, prange
 from e2eplan.opt.constants import NORM_EPS, NOT_FINITE
 from e2eplan.opt.dense import dense_violation
 from e2eplan.opt.lbfgs import finite, make_lbfgs
+from e2eplan.opt.newton import make_newton
 from e2eplan.opt.penalties import (cube_axis_s, norm_limit_s, prev_cube, sample_role, thrust_s,
                                    tilt_s)
 from e2eplan.traj import banded, minco, timemap
@@ -216,6 +217,43 @@ def work_arrays(n_pieces):
 lbfgs = make_lbfgs(cost_grad)
 """L-BFGS over :func:`cost_grad`: ``lbfgs(x, data, prm)`` (:func:`e2eplan.opt.lbfgs.make_lbfgs`)."""
 
+newton = make_newton(cost_grad)
+"""Damped Newton over :func:`cost_grad` (:func:`e2eplan.opt.newton.make_newton`)."""
+
+
+@jitable
+def _polish_row(b, x, n_pieces, head, tail, centers, half, prm, steps, grad_tol, damping, H,
+                cost, energy, taken, grad_norm, status):
+    """Problem b of a batch through :func:`newton`, its outputs into row b."""
+    if not (finite(x[b]) and finite(head[b]) and finite(tail[b]) and finite(centers[b])
+            and finite(half[b])):
+        cost[b] = math.inf
+        energy[b] = math.inf
+        taken[b] = 0
+        grad_norm[b] = math.inf
+        status[b] = NOT_FINITE
+        for i in range(H.shape[1]):
+            for j in range(H.shape[2]):
+                H[b, i, j] = 1.0 if i == j else 0.0
+        return
+    data = (n_pieces, head[b], tail[b], centers[b], half[b], prm, work_arrays(n_pieces))
+    f, e, k, gn, s = newton(x[b], data, steps, grad_tol, damping, H[b])
+    cost[b] = f
+    energy[b] = e
+    taken[b] = k
+    grad_norm[b] = gn
+    status[b] = s
+
+
+@njit(cache=True, parallel=True)
+def polish_batch(x, n_pieces, head, tail, centers, half, prm, steps, grad_tol, damping, H,
+                 cost, energy, taken, grad_norm, status):
+    """Damped Newton on B problems in parallel from x (B, n) (in place): H (B, n, n) ← the
+    Hessian at the returned x; cost, energy, grad_norm (B,) and taken, status (B,) int64."""
+    for b in prange(x.shape[0]):
+        _polish_row(b, x, n_pieces, head, tail, centers, half, prm, steps, grad_tol, damping, H,
+                    cost, energy, taken, grad_norm, status)
+
 
 @jitable
 def _solve_into(x, n_pieces, head, tail, centers, half, prm, T, c):
@@ -346,7 +384,7 @@ def objective(x, n_pieces, head, tail, centers, half, prm):
     return f, e, grad
 
 
-_SOURCES = ("opt/kernels.py", "opt/constants.py", "opt/lbfgs.py", "opt/dense.py",
+_SOURCES = ("opt/kernels.py", "opt/constants.py", "opt/lbfgs.py", "opt/newton.py", "opt/dense.py",
             "opt/penalties.py", "traj/banded.py", "traj/minco.py", "traj/poly.py",
             "traj/timemap.py", "traj/_jit.py")
 _cache_checked = False

@@ -3,9 +3,13 @@
 ``CubeTrajectoryLayer.forward(head, tail, centers, half) -> (q, T, info)``:
 
 1. **Solve** every problem with the fast batched solver, gradients off (numba L-BFGS on the
-   CPU, the batched torch Newton solver on a GPU), warm-started from the cube centres.
-2. **Polish** with a few damped Newton steps in float64 to a small gradient, so that the
-   stationarity the implicit derivative relies on holds.
+   CPU, the batched torch Newton solver on a GPU), warm-started from the cube centres, to a
+   moderate tolerance.
+2. **Polish** with damped Newton steps in float64 to a small gradient, so that the
+   stationarity the implicit derivative relies on holds: on the CPU the compiled Newton of
+   :mod:`e2eplan.opt.newton` (Hessian by central differences of the analytic gradient, all
+   problems in parallel); on a GPU :func:`e2eplan.opt.implicit.newton_polish` (autograd
+   Hessian), so the tensors stay on the device.
 3. **Backward** (``backward="implicit"``, default): return x* − stopgrad(H + εI)⁻¹∇ₓJ(x*, φ),
    whose value is x* and whose gradient is −(H + εI)⁻¹∇²ₓφJ (:mod:`e2eplan.opt.implicit`),
    φ = (centers, half, head, tail). Never by unrolling. Samples that did not converge get a zero
@@ -14,7 +18,15 @@
 
 Well-posedness (DESIGN §8): the waypoints are weakly tied to their cube centres
 (``tie_weight``), durations have a floor (``options.duration_floor``) and the Hessian is damped
-(``damping``·max|diag H|·I).
+(``damping``·max|diag H|·I). The tie matters more than its name says: where no penalty is
+active, J = energy + ρΣT does not depend on how the total time is split between the pieces
+(any split of one minimum-jerk curve, with the waypoints on it, costs the same), so without a
+tie the time allocation is a flat valley (Hessian eigenvalues ~1e-5 against ~1e6) that
+neither L-BFGS nor Newton crosses in a useful number of steps. With ``tie_weight`` = 1 (J per
+m², against energies of 5–25 and ρΣT of 40–60) the share of network-like corridors that reach
+stationarity went from 30–56 % to 72–75 % at the same cost (benchmarks/bench_planner.py).
+The rest mostly have a piece shrinking to the duration floor, where no interior minimiser
+exists; they are masked.
 """
 
 from __future__ import annotations
@@ -72,20 +84,24 @@ class LayerInfo:
 
 
 def default_layer_options() -> SolverOptions:
-    """Solver options of the layer: softer, wider penalties and a tight tolerance.
+    """Solver options of the layer: softer, wider penalties and an early L-BFGS stop.
 
     The expert's defaults (weights 1e4–2e4, smoothing 1 cm) make a stiff objective whose
     curvature changes over a centimetre; L-BFGS then stops at ‖∇J‖∞ ~ 1e-2…1 and Newton
     polishing cannot reach the stationarity implicit differentiation needs (measured on bent
-    corridors: polished ‖∇J‖∞ up to 1e-2). With weights 1e3–2e3 and 5 cm smoothing, L-BFGS to
-    1e-7 then four to eight Newton steps reach ‖∇J‖∞ ≤ 1e-9 on the same problems, at the price
+    corridors: polished ‖∇J‖∞ up to 1e-2). With weights 1e3–2e3 and 5 cm smoothing, L-BFGS
+    then a few Newton steps reach ‖∇J‖∞ ≤ 1e-9 on the same problems, at the price
     of cube violations up to ~5 mm (reported per sample in ``max_violation``).
+
+    The L-BFGS stops early (‖∇J‖∞ ≤ 1e-5·max(1, |J|) or 300 iterations): past that point it
+    crawls along the time-allocation valley (see the module docstring), while the compiled
+    Newton polish finishes in a few steps of ~0.2 ms.
     """
     return dataclasses.replace(
         SolverOptions(),
         weight_cube=2.0e3, weight_between=2.0e3, smoothing_cube=5.0e-2,
         weight_speed=1.0e3, weight_acc=1.0e3, weight_thrust=1.0e3, weight_tilt=1.0e3, smoothing_dyn=5.0e-2,
-        grad_tol=1.0e-7, rel_cost_tol=1.0e-15, max_iterations=2000,
+        grad_tol=1.0e-5, rel_cost_tol=1.0e-15, max_iterations=300,
     )
 
 
@@ -97,7 +113,10 @@ class CubeTrajectoryLayer(nn.Module):
     tie of waypoints to cube centres, which keeps the Hessian well posed). ``solver``: "numba",
     "torch" or "auto" (numba on CPU inputs, torch on GPU inputs). The polish runs up to
     ``polish_steps`` Newton steps, stopping once ‖∇J‖∞ ≤ ``polish_target``; a sample counts as
-    converged when ‖∇J‖∞ ≤ ``polish_tol``·max(1, |J|) afterwards.
+    converged when ‖∇J‖∞ ≤ ``polish_tol``·max(1, |J|) afterwards. On the CPU, the samples that
+    are not converged then get a second round: L-BFGS from the polished point to 1e-7 with
+    ``retry_iterations`` (0: none), then the polish again (stiff corridors need it; on network
+    corridors it lifts the stationary share from ~70 % to ~95 % for about twice the time).
     """
 
     def __init__(
@@ -110,12 +129,13 @@ class CubeTrajectoryLayer(nn.Module):
         backward: str | Backward = Backward.IMPLICIT,
         *,
         solver: str = "auto",
-        tie_weight: float | None = 1e-3,
+        tie_weight: float | None = 1.0,
         damping: float = 1e-9,
-        polish_steps: int = 8,
+        polish_steps: int = 20,
         polish_tol: float = 1e-6,
         polish_target: float = 1e-10,
         unroll_iterations: int = 80,
+        retry_iterations: int = 2000,
     ) -> None:
         super().__init__()
         try:
@@ -140,6 +160,7 @@ class CubeTrajectoryLayer(nn.Module):
         self.polish_tol = float(polish_tol)
         self.polish_target = float(polish_target)
         self.unroll_iterations = int(unroll_iterations)
+        self.retry_iterations = int(retry_iterations)
 
     # ------------------------------------------------------------------ helpers
 
@@ -184,6 +205,33 @@ class CubeTrajectoryLayer(nn.Module):
         dev = centers.device
         as_t = lambda a, dt: torch.as_tensor(np.asarray(a), dtype=dt, device=dev)  # noqa: E731
         return self._to_x(res.q, res.T, dev), as_t(res.iterations, torch.int64), as_t(res.status, torch.int64), as_t(res.max_violation, torch.float64)
+
+    def _polish_numba(self, head, tail, centers, half, x):
+        """The compiled Newton polish (CPU), with the retry round of the class docstring
+        → (x (B, n), ‖∇J‖∞ (B,), H (B, n, n)), float64 tensors."""
+        from e2eplan.opt.planner import plan_in_cubes_batch, polish_batch
+        from e2eplan.opt.problem import unpack_x
+
+        arrays = [_np(a) for a in (head, tail, centers, half)]
+        polish = lambda x0, rows: polish_batch(  # noqa: E731
+            x0, *(a[rows] for a in arrays), self.limits, rho=self.rho, options=self.options,
+            pieces=self.pieces, steps=self.polish_steps, grad_tol=self.polish_target, damping=self.damping)
+        x_np = _np(x)
+        rows = np.arange(x_np.shape[0])
+        xs, H, cost, _, gnorm, _, _ = polish(x_np, rows)
+        stationary = lambda g, J: np.isfinite(g) & (g <= self.polish_tol * np.maximum(1.0, np.abs(J)))  # noqa: E731
+        retry = rows[~stationary(gnorm, cost)]
+        if self.retry_iterations > 0 and retry.size:
+            slow = dataclasses.replace(self.options, grad_tol=1e-7, max_iterations=self.retry_iterations)
+            start = np.where(np.isfinite(xs[retry]), xs[retry], x_np[retry])
+            res = plan_in_cubes_batch(*(a[retry] for a in arrays), self.limits, rho=self.rho, options=slow,
+                                      pieces=self.pieces, init=unpack_x(start, self.pieces, self.options))
+            x2, H2, cost2, _, g2, _, _ = polish(pack_x(res.q, res.T, self.options), retry)
+            better = np.isfinite(g2) & ~(g2 >= gnorm[retry])
+            xs[retry[better]], H[retry[better]], gnorm[retry[better]] = x2[better], H2[better], g2[better]
+        as_t = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
+        gnorm = np.where(np.isfinite(gnorm), gnorm, np.inf)
+        return as_t(np.where(np.isfinite(xs), xs, x_np)), as_t(gnorm), as_t(np.where(np.isfinite(H), H, 0.0))
 
     def _warm_start(self, head, tail, centers) -> torch.Tensor:
         """The solver's warm start (cube centres, durations from distance / speed) as x (B, 4N−3)."""
@@ -264,6 +312,8 @@ class CubeTrajectoryLayer(nn.Module):
         if unroll:
             x_out, gnorm = self._unroll((h64, t64, c64, s64), self._warm_start(h64, t64, c64))
             x_value = x_out.detach()
+        elif c64.device.type == "cpu":
+            x_value, gnorm, H = self._polish_numba(h64, t64, c64, s64, x_solver)
         else:
             x_value, gnorm, H = newton_polish(
                 detached, x_solver, steps=self.polish_steps, damping=self.damping,

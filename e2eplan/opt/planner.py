@@ -102,3 +102,30 @@ def plan_in_cubes(head, tail, centers, half, limits: Limits | None = None, *,
                       converged=st in CONVERGED_STATUSES, iterations=it, max_violation=v,
                       feasible=v <= options.feasibility_tol, status=st)
 
+
+
+def polish_batch(x, head, tail, centers, half, limits: Limits | None = None, *,
+                 rho: float = DEFAULT_RHO, options: SolverOptions | None = None, pieces: int = 4,
+                 steps: int = 8, grad_tol: float = 1e-10, damping: float = 1e-9):
+    """Damped Newton (:mod:`e2eplan.opt.newton`) from x (B, 4N−3) on B corridor problems, in
+    parallel: → (x (B, 4N−3), H (B, 4N−3, 4N−3) the Hessian at x, cost (B,), energy (B,),
+    grad_norm (B,) = ‖∇J‖∞ at x, steps (B,) taken, status (B,)). Inputs as
+    :func:`plan_in_cubes_batch` (tail required); nothing is modified in place."""
+    from e2eplan.opt import kernels
+
+    limits = Limits() if limits is None else limits
+    options = SolverOptions() if options is None else options
+    head, tail, centers, half, lam = prepare_batch(head, tail, centers, half, pieces, options)
+    validate_options(limits, options, rho, lam)
+    kernels.ensure_fresh_cache()
+    x = np.array(x, dtype=np.float64, order="C", copy=True)
+    B, n = x.shape
+    if n != 4 * pieces - 3 or B != centers.shape[0]:
+        raise PlanInputError(f"x must be ({centers.shape[0]}, {4 * pieces - 3}), got {x.shape}")
+    H = np.empty((B, n, n))
+    cost, energy, gnorm = np.empty(B), np.empty(B), np.empty(B)
+    taken, status = np.empty(B, dtype=np.int64), np.empty(B, dtype=np.int64)
+    kernels.polish_batch(x, pieces, head, tail, centers, half, pack_params(limits, options, rho, lam),
+                         int(steps), float(grad_tol), float(damping), H, cost, energy, taken, gnorm,
+                         status)
+    return x, H, cost, energy, gnorm, taken, status

@@ -85,8 +85,11 @@ class TrainConfig:
     """Seed of the initialisation and the sample order."""
     eval_batch: int = param(256, ge=1)
     """Batch size of validation."""
-    layer_polish_steps: int = param(8, ge=0, le=100)
+    layer_polish_steps: int = param(20, ge=0, le=100)
     """Newton polish steps of the optimisation layer before the implicit backward (joint)."""
+    layer_retry_iterations: int = param(500, ge=0, le=100000)
+    """L-BFGS iterations of the layer's second round for samples the polish left non-stationary (0: none; joint).
+    On network-like corridors 0 / 500 / 2000 left 72 / 83 / 94 % stationary at 6 / 11 / 16 ms a sample."""
 
     @property
     def unseen_policy(self) -> Unseen:

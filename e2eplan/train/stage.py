@@ -99,7 +99,8 @@ def main(params: Params, dataset: str | os.PathLike, primitives: str | os.PathLi
     if mode is Mode.JOINT:
         from e2eplan.opt.layer import CubeTrajectoryLayer
 
-        layer = CubeTrajectoryLayer(pieces=common.pieces, lam=common.lam, limits=common.limits, rho=common.rho, polish_steps=cfg.layer_polish_steps)
+        layer = CubeTrajectoryLayer(pieces=common.pieces, lam=common.lam, limits=common.limits, rho=common.rho,
+                                    polish_steps=cfg.layer_polish_steps, retry_iterations=cfg.layer_retry_iterations)
     objective = Objective(mode, cfg, common.drone_radius, common.rho, layer, half_bounds=(nc.h_min, nc.h_max))
     trainer = Trainer(net, mode, cfg, objective, ctx)
     options = inference_options()

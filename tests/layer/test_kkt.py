@@ -45,7 +45,7 @@ def test_kkt_masks_non_converged_samples():
     head, centers, half = bent_corridor(2)
     opts = dataclasses.replace(default_layer_options(), max_iterations=2)
     c = centers.clone().requires_grad_(True)
-    q, T, info = CubeTrajectoryLayer(backward="kkt", options=opts, polish_steps=0)(head, None, c, half)
+    q, T, info = CubeTrajectoryLayer(backward="kkt", options=opts, polish_steps=0, retry_iterations=0)(head, None, c, half)
     assert not info.converged.any()
     (g,) = torch.autograd.grad(q.sum() + T.sum(), c)
     assert torch.all(g == 0)

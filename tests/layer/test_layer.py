@@ -107,7 +107,7 @@ def test_implicit_agrees_with_unroll_where_the_unroll_converged():
 def test_not_converged_gets_zero_gradient_and_a_flag():
     head, centers, half = bent_corridor(2)
     opts = dataclasses.replace(default_layer_options(), max_iterations=2)
-    layer = CubeTrajectoryLayer(options=opts, polish_steps=0)
+    layer = CubeTrajectoryLayer(options=opts, polish_steps=0, retry_iterations=0)
     c = centers.clone().requires_grad_(True)
     q, T, info = layer(head, None, c, half)
     assert not info.converged.any()
@@ -180,7 +180,8 @@ def test_torch_solver_converges_like_numba_on_layer_problems():
     head, centers, half = bent_corridor(6, seed=11)
     tail = torch.stack([centers[:, -1], torch.zeros_like(centers[:, -1]), torch.zeros_like(centers[:, -1])], 1)
     args = [a.numpy() for a in (head, tail, centers, half)]
-    a = plan_in_cubes_batch(*args, options=default_layer_options())
-    b = plan_in_cubes_batch(*args, options=default_layer_options(), backend="torch")
+    tight = dataclasses.replace(default_layer_options(), grad_tol=1e-7, max_iterations=2000)  # the layer stops early
+    a = plan_in_cubes_batch(*args, options=tight)
+    b = plan_in_cubes_batch(*args, options=tight, backend="torch")
     assert a.converged.all() and b.converged.all()
     np.testing.assert_allclose(b.cost, a.cost, rtol=1e-6)
