@@ -150,3 +150,40 @@ stages:
           cache: false
       - train_joint.png:
           cache: false
+  bench:
+    cmd: e2eplan bench --worlds worlds.h5 --dataset dataset.h5 --primitives primitives.h5 --model model.h5 --baseline model-imitation.h5 --out bench --workers 2 --quiet
+    deps:
+      - worlds.h5
+      - dataset.h5
+      - primitives.h5
+      - model.h5
+      - model-imitation.h5
+      - e2eplan/bench
+      - e2eplan/sim
+      - e2eplan/model
+      - e2eplan/opt
+      - e2eplan/expert
+      - e2eplan/render
+      - e2eplan/geometry
+      - e2eplan/traj
+      - e2eplan/frames.py
+    params:
+      - common
+      - record_experts
+      - sim
+      - bench
+    outs:
+      - bench/predictions.h5
+      - bench/rollouts.h5
+      - bench/report.md:
+          cache: false
+    metrics:
+      - bench/metrics.json:
+          cache: false
+    plots:
+      - bench/paths.png:
+          cache: false
+      - bench/latency.png:
+          cache: false
+      - bench/speed.png:
+          cache: false

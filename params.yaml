@@ -123,10 +123,10 @@ train:
     lr: 0.002
     samples_per_epoch: 0
   joint:
-    epochs: 2
+    epochs: 4
     batch: 32
     lr: 0.0002
-    samples_per_epoch: 192
+    samples_per_epoch: 0
   weights:
     primitive: 1.0
     center: 1.0
@@ -197,4 +197,26 @@ sim:
     log_odds_max: 3.5
     margin: 0.0
     check_dt: 0.05
+bench:
+  top_k: 3
+  noopt_optimize: true
+  max_test_samples: 0
+  episodes_per_world: 8
+  planners:
+  - learned
+  - learned-noopt
+  - classical
+  speed_limits:
+  - 2.0
+  - 4.0
+  - 6.0
+  - 8.0
+  sweep_episodes_per_world: 3
+  sweep_planners:
+  - learned
+  - classical
+  near_miss: -1.0
+  leave_tol: 0.02
+  time_limit: 0.0
+  paths_per_plot: 4
 

@@ -315,6 +315,31 @@ def train(
     _done(path)
 
 
+@app.command("bench")
+def bench(
+    worlds: WorldsOpt = Path("worlds.h5"),
+    dataset: Annotated[Path, typer.Option("--dataset", help="Depth dataset (schema e2eplan/dataset): the ablation runs on its test split.")] = Path("dataset.h5"),
+    primitives: PrimitivesOpt = Path("primitives.h5"),
+    model: Annotated[Path, typer.Option("--model", help="The joint (w/ Opt.) model: planner 'learned'.")] = Path("model.h5"),
+    baseline: Annotated[Path, typer.Option("--baseline", help="The imitation (w/o Opt.) model: planner 'learned-noopt'.")] = Path("model-imitation.h5"),
+    out: Annotated[Path, typer.Option("--out", help="Output folder: metrics.json, report.md, predictions.h5, rollouts.h5, PNG plots.")] = Path("bench"),
+    preset: PresetOpt = None,
+    params: ParamsOpt = None,
+    set_: SetOpt = None,
+    workers: WorkersOpt = 1,
+    scheduler: SchedulerOpt = None,
+    debug: DebugOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """The paper's two tables: the ablation on the test split and the closed loop on the test worlds."""
+    from e2eplan.bench import stage
+
+    p = _params(preset, params, set_)
+    path = stage.main(p, _input(worlds, "--worlds"), _input(dataset, "--dataset"), _input(primitives, "--primitives"),
+                      _input(model, "--model"), _input(baseline, "--baseline"), out, workers=workers, scheduler=scheduler, quiet=quiet)
+    _done(path)
+
+
 # ----------------------------------------------------------------------------- tools
 
 
@@ -506,7 +531,7 @@ def _register_all_schemas() -> None:
 
 
 _SCHEMA_MODULES = ("e2eplan.world.io", "e2eplan.expert.io", "e2eplan.primitives.io", "e2eplan.render.dataset_io",
-                   "e2eplan.train.io", "e2eplan.sim.io")
+                   "e2eplan.train.io", "e2eplan.sim.io", "e2eplan.bench.io")
 
 
 # ----------------------------------------------------------------------------- entry point

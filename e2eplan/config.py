@@ -48,6 +48,7 @@ from e2eplan.render.config import RenderDatasetConfig  # noqa: E402
 from e2eplan.world.config import GenWorldsConfig  # noqa: E402
 from e2eplan.train.config import TrainConfig  # noqa: E402
 from e2eplan.sim.config import SimConfig  # noqa: E402
+from e2eplan.bench.config import BenchConfig  # noqa: E402
 
 
 @dataclass
@@ -99,6 +100,8 @@ class Params:
     """train: the planner network, imitation and joint modes."""
     sim: SimConfig = field(default_factory=SimConfig)
     """fly (and the benchmark's closed loop): quadrotor, controller, camera, rates, classical map."""
+    bench: BenchConfig = field(default_factory=BenchConfig)
+    """bench: the ablation on the test split and the closed-loop benchmark on the test worlds."""
 
 
 # --------------------------------------------------------------------------- docs

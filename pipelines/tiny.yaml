@@ -26,3 +26,7 @@ train:
     batch: 8
     samples_per_epoch: 8
   min_primitive_count: 0
+bench:
+  episodes_per_world: 2
+  sweep_episodes_per_world: 1
+  time_limit: 20.0

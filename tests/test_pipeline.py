@@ -72,16 +72,31 @@ def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
         return proc.stdout
 
     dvc("init", "--no-scm", "-q")
-    out = dvc("repro")
+    # every stage up to training here; the bench stage runs once at the end with a smaller bench
+    out = dvc("repro", "train_joint")
     for stage in ("gen_worlds", "record_experts", "build_primitives", "render_dataset", "train_imitation", "train_joint"):
         assert f"Running stage '{stage}'" in out
     assert inspect(tmp_path / "dataset.h5", tmp_path)["valid"]
     assert inspect(tmp_path / "model.h5", tmp_path)["summary"]["mode"] == "joint"
     assert json.loads((tmp_path / "train_joint" / "metrics.json").read_text())["val"]["samples"] > 0
-    assert "Running stage" not in dvc("repro")  # nothing changed: nothing reruns
+    assert "Running stage" not in dvc("repro", "train_joint")  # nothing changed: nothing reruns
     (tmp_path / "params.yaml").write_text(params.replace("  k: 8\n", "  k: 6\n"))
-    out = dvc("repro")
+    out = dvc("repro", "train_joint")
     assert "Running stage 'build_primitives'" in out and "Running stage 'render_dataset'" in out
     assert "Running stage 'train_imitation'" in out and "Running stage 'train_joint'" in out
     assert "Running stage 'gen_worlds'" not in out and "Running stage 'record_experts'" not in out
     assert inspect(tmp_path / "primitives.h5", tmp_path)["summary"]["k"] == 6
+    # the bench stage, shortened (one 4 s episode per planner, no speed sweep): only it runs, and
+    # `dvc metrics show` prints its metrics
+    import yaml
+
+    p = yaml.safe_load(params.replace("  k: 8\n", "  k: 6\n"))
+    p["bench"].update(episodes_per_world=1, speed_limits=[], time_limit=4.0, max_test_samples=16)
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+    out = dvc("repro")
+    assert "Running stage 'bench'" in out and "Running stage 'train_joint'" not in out
+    metrics = json.loads((tmp_path / "bench" / "metrics.json").read_text())
+    assert metrics["ablation"]["joint"]["samples"] == 16 and metrics["closed_loop"]["classical"]["episodes"] == 1
+    shown = dvc("metrics", "show")
+    assert "bench/metrics.json" in shown and "safety_ratio" in shown
+    assert "## Table 2" in (tmp_path / "bench" / "report.md").read_text()

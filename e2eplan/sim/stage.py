@@ -41,8 +41,9 @@ def make_planner(kind: str | PlannerKind, params: Params, model: str | os.PathLi
     except ImportError:
         raise E2eplanError(f"planner {kind.value!r} needs e2eplan.model, which this build does not have; "
                            "the bench wires LearnedPlanner into e2eplan.sim.planners.learned.PlanningFramePlanner") from None
-    raise E2eplanError(f"planner {kind.value!r}: loading a model for fly is wired by the bench "
-                       "(LearnedPlanner.from_files needs the primitives too)")
+    from e2eplan.sim.planners.learned import learned_planner  # the bench's wiring: the model file alone suffices
+
+    return learned_planner(kind, params, model)
 
 
 def main(params: Params, worlds: str | os.PathLike, world: str, planner: str, seed: int, out: str | os.PathLike,

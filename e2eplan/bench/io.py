@@ -1,0 +1,312 @@
+"""The benchmark's artifacts: ``e2eplan/predictions`` (ablation) and ``e2eplan/rollouts`` (closed loop).
+
+**predictions.h5** (DESIGN §9): root ``sample`` (S,) row in dataset.h5, ``world`` (S,) world index,
+``position`` (S, 3) and ``yaw`` (S,) of each sample's planning frame in the world, and (extra)
+``label_primitive`` (S,); one group per model, ``/imitation`` and ``/joint``, with per sample
+``cube_center`` (S, Nλ, 3) and ``cube_half`` (S, Nλ) (planning frame), ``coeffs`` (S, N, 6, 3) and
+``durations`` (S, N) of the optimised trajectory (planning frame), ``converged`` (S,) (the planner's
+``ok``: converged and feasible), ``safe`` (S,) (all Nλ cubes safe: exact box test against the
+obstacles inflated by ``drone_radius``), ``energy`` (S,) ∫‖jerk‖² dt, and (extras) ``objective``
+(S,) energy + ρΣT, ``primitive`` (S,). Root attributes ``drone_radius``, ``rho``, ``top_k``. No
+wall-clock time: the file is byte-identical for the same inputs.
+
+**rollouts.h5**: every episode of the closed loop. One group ``/episodes/<00000>`` per episode, with
+the datasets of schema ``e2eplan/rollout`` (DESIGN §12; same names, the extras of
+:mod:`e2eplan.sim.io` included) and its root attributes as the group's attributes, plus
+``speed_limit`` (m/s), ``sweep`` (bool: flown for the speed sweep only), ``event`` ('contact',
+'near_miss' or ''), ``event_time`` (s), ``cause`` (one of :data:`CAUSES` or ''); for the learned
+planners, ``plans/cube_center`` (P, Nλ, 3), ``plans/cube_half`` (P, Nλ) (the chosen corridor,
+planning frame), ``plans/frame_position`` (P, 3), ``plans/frame_yaw`` (P,) (each call's planning
+frame), ``plans/primitive`` (P,). Root table (one row per episode, in group order): ``planner``,
+``world`` (strings), ``seed``, ``speed_limit``, ``sweep``, ``reached``, ``collided``. Latencies are
+wall-clock, so two runs differ there (and in the content hash) only, as in ``wall_s``
+(the episode's wall-clock seconds).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from e2eplan.artifacts import DatasetSpec, Schema, open_artifact, register_schema, write_artifact, write_dataset
+from e2eplan.errors import ArtifactError
+from e2eplan.sim.loop import END_REASONS, Rollout
+
+MODELS = ("imitation", "joint")
+"""The ablation's groups: the imitation (w/o Opt.) and the joint (w/ Opt.) model."""
+
+CAUSES = ("unsafe_cubes", "left_cubes", "unsafe_plan", "tracking", "late")
+"""Which part failed at a contact or near miss (see :mod:`e2eplan.bench.closed_loop`)."""
+
+EVENTS = ("contact", "near_miss")
+"""What an episode's ``event`` can be (besides '')."""
+
+
+# ============================================================================ predictions
+
+
+def _pred_validate(f: h5py.File) -> list[str]:
+    problems = [f"missing group /{m}" for m in MODELS if m not in f]
+    if problems:
+        return problems
+    S = f["sample"].shape[0]
+    for m in MODELS:
+        for name in ("cube_center", "cube_half", "coeffs", "durations", "converged", "safe", "energy"):
+            if name not in f[m]:
+                problems.append(f"missing {m}/{name}")
+            elif f[m][name].shape[0] != S:
+                problems.append(f"{m}/{name} has {f[m][name].shape[0]} rows, sample has {S}")
+        if not problems:
+            conv = f[m]["converged"][()].astype(bool)
+            if conv.any() and not np.all(np.isfinite(f[m]["energy"][()][conv])):
+                problems.append(f"{m}/energy is not finite where converged")
+    return problems
+
+
+def _pred_summarize(f: h5py.File) -> dict[str, Any]:
+    out: dict[str, Any] = {"samples": int(f["sample"].shape[0])}
+    for m in MODELS:
+        if m in f:
+            conv = f[m]["converged"][()].astype(bool)
+            e = f[m]["energy"][()]
+            out[m] = {"safety_ratio": float(np.mean(f[m]["safe"][()])) if conv.size else None,
+                      "converged": float(np.mean(conv)) if conv.size else None,
+                      "energy": float(np.mean(e[conv])) if conv.any() else None}
+    return out
+
+
+PREDICTIONS_SCHEMA = register_schema(Schema(
+    name="e2eplan/predictions", version=1,
+    datasets={"sample": DatasetSpec("iu", ("S",)), "world": DatasetSpec("iu", ("S",)),
+              "position": DatasetSpec("f", ("S", 3)), "yaw": DatasetSpec("f", ("S",))},
+    validate=_pred_validate, summarize=_pred_summarize))
+
+
+@dataclass
+class ModelPredictions:
+    """One model's predictions on the test samples (planning frames)."""
+
+    cube_center: np.ndarray
+    """(S, Nλ, 3)."""
+    cube_half: np.ndarray
+    """(S, Nλ)."""
+    coeffs: np.ndarray
+    """(S, N, 6, 3)."""
+    durations: np.ndarray
+    """(S, N)."""
+    converged: np.ndarray
+    """(S,) bool."""
+    safe: np.ndarray
+    """(S,) bool."""
+    energy: np.ndarray
+    """(S,)."""
+    objective: np.ndarray
+    """(S,) energy + ρΣT."""
+    primitive: np.ndarray
+    """(S,) int."""
+
+
+@dataclass
+class Predictions:
+    """predictions.h5 in memory."""
+
+    sample: np.ndarray
+    """(S,) row in dataset.h5."""
+    world: np.ndarray
+    """(S,) world index."""
+    position: np.ndarray
+    """(S, 3) planning-frame origin (world)."""
+    yaw: np.ndarray
+    """(S,) planning-frame yaw (rad)."""
+    label_primitive: np.ndarray
+    """(S,) the expert's primitive."""
+    models: dict[str, ModelPredictions]
+    """'imitation' and 'joint'."""
+    drone_radius: float
+    rho: float
+    top_k: int
+
+
+def write_predictions(path: str | os.PathLike, p: Predictions, *, config: dict, inputs: dict) -> Path:
+    with write_artifact(path, PREDICTIONS_SCHEMA, config=config, inputs=inputs) as f:
+        write_dataset(f, "sample", p.sample.astype(np.int64))
+        write_dataset(f, "world", p.world.astype(np.int64))
+        write_dataset(f, "position", p.position.astype(np.float64))
+        write_dataset(f, "yaw", p.yaw.astype(np.float64))
+        write_dataset(f, "label_primitive", p.label_primitive.astype(np.int64))
+        for m in MODELS:
+            g = f.create_group(m)
+            mp = p.models[m]
+            for name in ("cube_center", "cube_half", "coeffs", "durations", "energy", "objective"):
+                write_dataset(g, name, np.asarray(getattr(mp, name), dtype=np.float64))
+            write_dataset(g, "converged", mp.converged.astype(bool))
+            write_dataset(g, "safe", mp.safe.astype(bool))
+            write_dataset(g, "primitive", mp.primitive.astype(np.int64))
+        f.attrs["drone_radius"] = float(p.drone_radius)
+        f.attrs["rho"] = float(p.rho)
+        f.attrs["top_k"] = np.int64(p.top_k)
+    return Path(path)
+
+
+def read_predictions(path: str | os.PathLike) -> Predictions:
+    with open_artifact(path, PREDICTIONS_SCHEMA) as f:
+        problems = _pred_validate(f)
+        if problems:
+            raise ArtifactError(f"{path}: {problems[0]}")
+        models = {}
+        for m in MODELS:
+            g = f[m]
+            models[m] = ModelPredictions(**{n: g[n][()] for n in ("cube_center", "cube_half", "coeffs", "durations", "energy", "objective", "primitive")},
+                                         converged=g["converged"][()].astype(bool), safe=g["safe"][()].astype(bool))
+        return Predictions(sample=f["sample"][()], world=f["world"][()], position=f["position"][()], yaw=f["yaw"][()],
+                           label_primitive=f["label_primitive"][()], models=models,
+                           drone_radius=float(f.attrs["drone_radius"]), rho=float(f.attrs["rho"]), top_k=int(f.attrs["top_k"]))
+
+
+# ============================================================================ rollouts
+
+
+@dataclass
+class Episode:
+    """One closed-loop episode of the benchmark."""
+
+    rollout: Rollout
+    """The flight (schema e2eplan/rollout fields)."""
+    speed_limit: float
+    """The planners' speed limit (m/s) of this episode."""
+    sweep: bool
+    """Flown for the speed sweep only (not part of the main table)."""
+    calls: dict[str, np.ndarray] = field(default_factory=dict)
+    """Learned planners: cube_center (P, Nλ, 3), cube_half (P, Nλ), frame_position (P, 3), frame_yaw (P,), primitive (P,)."""
+    event: str = ""
+    """'contact', 'near_miss' or ''."""
+    event_time: float = float("nan")
+    """Simulated time (s) of the contact or of the closest approach of a near miss."""
+    cause: str = ""
+    """One of :data:`CAUSES` for an event, else ''."""
+    wall_s: float = float("nan")
+    """Wall-clock seconds the episode took (physics, rendering, planning; for cost estimates)."""
+
+
+ROLLOUT_ATTRS = ("world", "planner", "seed", "start", "goal", "reached", "collided", "flight_time", "min_clearance",
+                 "end_reason", "mean_speed")
+CALL_NAMES = ("cube_center", "cube_half", "frame_position", "frame_yaw", "primitive")
+
+
+def _roll_validate(f: h5py.File) -> list[str]:
+    if "episodes" not in f:
+        return ["missing group /episodes"]
+    E = len(f["episodes"])
+    problems = []
+    for name in ("planner", "world", "seed", "speed_limit", "sweep", "reached", "collided"):
+        if name not in f:
+            problems.append(f"missing /{name}")
+        elif f[name].shape[0] != E:
+            problems.append(f"/{name} has {f[name].shape[0]} rows, /episodes has {E} groups")
+    for key, g in f["episodes"].items():
+        missing = [a for a in ROLLOUT_ATTRS if a not in g.attrs] + [n for n in ("time", "position", "plans/time", "plans/latency_ms", "plans/ok") if n not in g]
+        if missing:
+            problems.append(f"episodes/{key}: missing {missing[0]}")
+            break
+    return problems
+
+
+def _roll_summarize(f: h5py.File) -> dict[str, Any]:
+    planners = [s.decode() if isinstance(s, bytes) else str(s) for s in f["planner"][()]]
+    sweep = f["sweep"][()].astype(bool)
+    reached = f["reached"][()].astype(bool)
+    out: dict[str, Any] = {"episodes": len(planners)}
+    for p in dict.fromkeys(planners):
+        sel = np.array([q == p for q in planners]) & ~sweep
+        out[p] = {"episodes": int(sel.sum()), "success_rate": float(reached[sel].mean()) if sel.any() else None}
+    return out
+
+
+ROLLOUTS_SCHEMA = register_schema(Schema(name="e2eplan/rollouts", version=1, validate=_roll_validate, summarize=_roll_summarize))
+
+
+def _strings(values) -> np.ndarray:
+    return np.array([str(v) for v in values], dtype=h5py.string_dtype()).reshape(-1)
+
+
+def _decode(arr) -> list[str]:
+    return [s.decode() if isinstance(s, bytes) else str(s) for s in arr]
+
+
+def write_rollouts(path: str | os.PathLike, episodes: list[Episode], *, body_radius: float, config: dict, inputs: dict) -> Path:
+    with write_artifact(path, ROLLOUTS_SCHEMA, config=config, inputs=inputs) as f:
+        eg = f.create_group("episodes")
+        for i, ep in enumerate(episodes):
+            r = ep.rollout
+            g = eg.create_group(f"{i:05d}")
+            for name in ("time", "position", "velocity", "quaternion", "reference"):
+                write_dataset(g, name, np.asarray(getattr(r, name), dtype=np.float64))
+            pg = g.create_group("plans")
+            write_dataset(pg, "time", r.plan_time.astype(np.float64))
+            write_dataset(pg, "latency_ms", r.plan_latency_ms.astype(np.float64))
+            write_dataset(pg, "objective", r.plan_objective.astype(np.float64))
+            write_dataset(pg, "ok", r.plan_ok.astype(bool))
+            write_dataset(pg, "reason", _strings(r.plan_reason))
+            write_dataset(pg, "action", _strings(r.plan_action))
+            write_dataset(pg, "coeffs", r.plan_coeffs.astype(np.float64))
+            write_dataset(pg, "durations", r.plan_durations.astype(np.float64))
+            lat = pg.create_group("latency")
+            for part, v in sorted(r.plan_parts_ms.items()):
+                write_dataset(lat, part, np.asarray(v, dtype=np.float64))
+            for name in CALL_NAMES:
+                if name in ep.calls:
+                    write_dataset(pg, name, ep.calls[name])
+            a = g.attrs
+            a["world"], a["planner"], a["seed"] = r.world, r.planner, np.int64(r.seed)
+            a["start"], a["goal"] = np.asarray(r.start, np.float64), np.asarray(r.goal, np.float64)
+            a["reached"], a["collided"] = bool(r.reached), bool(r.collided)
+            a["flight_time"], a["min_clearance"] = float(r.flight_time), float(r.min_clearance)
+            a["end_reason"], a["mean_speed"], a["body_radius"] = r.end_reason, float(r.mean_speed), float(body_radius)
+            a["speed_limit"], a["sweep"] = float(ep.speed_limit), bool(ep.sweep)
+            a["event"], a["event_time"], a["cause"] = ep.event, float(ep.event_time), ep.cause
+            a["wall_s"] = float(ep.wall_s)
+        write_dataset(f, "planner", _strings(e.rollout.planner for e in episodes))
+        write_dataset(f, "world", _strings(e.rollout.world for e in episodes))
+        write_dataset(f, "seed", np.array([e.rollout.seed for e in episodes], dtype=np.int64))
+        write_dataset(f, "speed_limit", np.array([e.speed_limit for e in episodes], dtype=np.float64))
+        write_dataset(f, "sweep", np.array([e.sweep for e in episodes], dtype=bool))
+        write_dataset(f, "reached", np.array([e.rollout.reached for e in episodes], dtype=bool))
+        write_dataset(f, "collided", np.array([e.rollout.collided for e in episodes], dtype=bool))
+        f.attrs["body_radius"] = float(body_radius)
+    return Path(path)
+
+
+def _read_episode(g: h5py.Group) -> Episode:
+    pg = g["plans"]
+    a = g.attrs
+    end = str(a["end_reason"])
+    if end not in END_REASONS:
+        raise ArtifactError(f"{g.file.filename}: {g.name}: end_reason {end!r} not one of {END_REASONS}")
+    r = Rollout(
+        time=g["time"][()], position=g["position"][()], velocity=g["velocity"][()], quaternion=g["quaternion"][()],
+        reference=g["reference"][()], plan_time=pg["time"][()], plan_latency_ms=pg["latency_ms"][()],
+        plan_parts_ms={k: v[()] for k, v in pg["latency"].items()}, plan_objective=pg["objective"][()],
+        plan_ok=pg["ok"][()].astype(bool), plan_reason=_decode(pg["reason"][()]), plan_action=_decode(pg["action"][()]),
+        plan_coeffs=pg["coeffs"][()], plan_durations=pg["durations"][()],
+        world=str(a["world"]), planner=str(a["planner"]), seed=int(a["seed"]),
+        start=np.asarray(a["start"], np.float64), goal=np.asarray(a["goal"], np.float64),
+        reached=bool(a["reached"]), collided=bool(a["collided"]), flight_time=float(a["flight_time"]),
+        min_clearance=float(a["min_clearance"]), end_reason=end)
+    calls = {n: pg[n][()] for n in CALL_NAMES if n in pg}
+    return Episode(rollout=r, speed_limit=float(a["speed_limit"]), sweep=bool(a["sweep"]), calls=calls,
+                   event=str(a["event"]), event_time=float(a["event_time"]), cause=str(a["cause"]),
+                   wall_s=float(a.get("wall_s", np.nan)))
+
+
+def read_rollouts(path: str | os.PathLike) -> list[Episode]:
+    """Every episode of a rollouts file, in order."""
+    with open_artifact(path, ROLLOUTS_SCHEMA) as f:
+        problems = _roll_validate(f)
+        if problems:
+            raise ArtifactError(f"{path}: {problems[0]}")
+        return [_read_episode(f["episodes"][k]) for k in sorted(f["episodes"])]

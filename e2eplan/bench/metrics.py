@@ -1,0 +1,166 @@
+"""Every figure of metrics.json, from predictions.h5 and rollouts.h5 alone (DESIGN §9).
+
+Definitions (shares are fractions in [0, 1]):
+
+- ablation, per model: ``safety_ratio`` = share of test samples whose Nλ cubes are all safe;
+  ``energy`` = mean ∫‖jerk‖² dt over the samples whose optimisation converged (``converged``
+  share given beside it); ``energy_common`` = the same over the samples both models converged on
+  (a like-for-like comparison); ``objective`` = mean energy + ρΣT there.
+- closed loop, per planner, over its main episodes (not the speed sweep's): ``success_rate``
+  (reached the goal), ``collision_rate`` (body contact), ``near_miss_rate``; ``flight_time_s`` and
+  ``mean_speed`` (path length / flight time) averaged over the successful episodes (NaN → null
+  when none); ``min_clearance_m`` (mean and least over episodes); ``objective`` energy + ρΣT of
+  each successful replan (mean, std); ``latency_ms`` of every replan, depth in → trajectory out
+  (mean, std, p50, p95) and ``latency_parts_ms`` per part (mean, p50, p95); ``causes``: share of
+  the contacts and near misses attributed to each part (:data:`e2eplan.bench.io.CAUSES`);
+  learned planners: ``replans_leaving_cubes`` = share of successful replans with a constraint
+  point more than ``leave_tol`` outside its cube (∞-norm).
+- ``speed_sweep``: per sweep planner and speed limit, the success rate on the sweep's seeds (at
+  the main speed limit, the main episodes of those seeds).
+- ``latency_ratio_classical_over_learned``: mean classical latency / mean learned latency.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from e2eplan.bench.io import CAUSES, MODELS, Episode, Predictions
+from e2eplan.frames import world_to_planning
+from e2eplan.traj.poly import piece_fractions, sample_pieces
+
+
+def _f(x) -> float | None:
+    """A JSON number (None for NaN or inf)."""
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _mean(a) -> float | None:
+    a = np.asarray(a, dtype=np.float64)
+    return _f(a.mean()) if a.size else None
+
+
+def stats(a) -> dict[str, float | None]:
+    """mean, std (population), p50, p95 of a sample (None when empty)."""
+    a = np.asarray(a, dtype=np.float64)
+    if not a.size:
+        return {"mean": None, "std": None, "p50": None, "p95": None}
+    return {"mean": _f(a.mean()), "std": _f(a.std()), "p50": _f(np.percentile(a, 50)), "p95": _f(np.percentile(a, 95))}
+
+
+# ----------------------------------------------------------------------------- ablation
+
+
+def ablation_metrics(pred: Predictions) -> dict:
+    both = pred.models["imitation"].converged & pred.models["joint"].converged
+    out = {}
+    for m in MODELS:
+        p = pred.models[m]
+        S = int(p.safe.shape[0])
+        out[m] = {"safety_ratio": _f(p.safe.mean()) if S else None,
+                  "energy": _mean(p.energy[p.converged]),
+                  "samples": S,
+                  "converged": _f(p.converged.mean()) if S else None,
+                  "energy_common": _mean(p.energy[both]),
+                  "objective": _mean(p.objective[p.converged]),
+                  "common_samples": int(both.sum())}
+    return out
+
+
+# ----------------------------------------------------------------------------- closed loop
+
+
+def constraint_points(coeffs: np.ndarray, durations: np.ndarray, lam: int) -> np.ndarray:
+    """(Nλ, 3) the trajectory's constraint points at t = (j/λ)·T_i, j = 1..λ, piece after piece."""
+    return sample_pieces(coeffs, durations, piece_fractions(lam)).reshape(-1, 3)
+
+
+def leaving_cubes(ep: Episode, tol: float) -> np.ndarray:
+    """(P_ok,) bool for each successful replan of a learned episode: a constraint point lies more than
+    ``tol`` (m, ∞-norm) outside its cube (world coefficients → the call's planning frame)."""
+    r, c = ep.rollout, ep.calls
+    rows = np.flatnonzero(r.plan_ok)
+    if not rows.size or "cube_center" not in c:
+        return np.zeros(0, bool)
+    n_pts, N = c["cube_center"].shape[1], r.plan_coeffs.shape[1]
+    lam = n_pts // N
+    out = np.zeros(rows.size, bool)
+    for i, j in enumerate(rows):
+        pts = constraint_points(r.plan_coeffs[j], r.plan_durations[j], lam)
+        p_plan = world_to_planning(pts, c["frame_position"][j], c["frame_yaw"][j])
+        excess = np.max(np.abs(p_plan - c["cube_center"][j]), axis=-1) - c["cube_half"][j]
+        out[i] = bool(excess.max() > tol)
+    return out
+
+
+def planner_metrics(eps: list[Episode], leave_tol: float) -> dict:
+    """The closed-loop metrics of one planner's episodes."""
+    n = len(eps)
+    reached = np.array([e.rollout.reached for e in eps], bool)
+    collided = np.array([e.rollout.collided for e in eps], bool)
+    near = np.array([e.event == "near_miss" for e in eps], bool)
+    lat = np.concatenate([e.rollout.plan_latency_ms for e in eps]) if eps else np.zeros(0)
+    ok = np.concatenate([e.rollout.plan_ok for e in eps]) if eps else np.zeros(0, bool)
+    obj = np.concatenate([e.rollout.plan_objective for e in eps]) if eps else np.zeros(0)
+    parts = sorted({p for e in eps for p in e.rollout.plan_parts_ms})
+    events = [e for e in eps if e.event]
+    out = {
+        "episodes": n,
+        "success_rate": _f(reached.mean()) if n else None,
+        "collision_rate": _f(collided.mean()) if n else None,
+        "near_miss_rate": _f(near.mean()) if n else None,
+        "flight_time_s": _mean([e.rollout.flight_time for e in eps if e.rollout.reached]),
+        "mean_speed": _mean([e.rollout.mean_speed for e in eps if e.rollout.reached]),
+        "min_clearance_m": {"mean": _mean([e.rollout.min_clearance for e in eps]),
+                            "min": _f(min(e.rollout.min_clearance for e in eps)) if eps else None},
+        "objective": {k: v for k, v in stats(obj[ok]).items() if k in ("mean", "std")},
+        "latency_ms": stats(lat),
+        "latency_parts_ms": {p: {k: v for k, v in stats(np.concatenate([e.rollout.plan_parts_ms[p] for e in eps if p in e.rollout.plan_parts_ms])).items() if k != "std"}
+                             for p in parts},
+        "replans": int(lat.size),
+        "replans_ok": _f(ok.mean()) if ok.size else None,
+        "end_reasons": {k: sum(e.rollout.end_reason == k for e in eps) for k in ("reached", "collision", "stalled", "timeout")},
+        "events": {"contact": int(collided.sum()), "near_miss": int(near.sum())},
+        "causes": {c: (_f(sum(e.cause == c for e in events) / len(events)) if events else None) for c in CAUSES},
+    }
+    if any("cube_center" in e.calls for e in eps):
+        leave = np.concatenate([leaving_cubes(e, leave_tol) for e in eps])
+        out["replans_leaving_cubes"] = _f(leave.mean()) if leave.size else None
+    return out
+
+
+def speed_sweep(episodes: list[Episode]) -> dict:
+    """planner → {speed limit (str, m/s): {"success_rate", "episodes"}} (see the module docstring)."""
+    out: dict[str, dict] = {}
+    planners = list(dict.fromkeys(e.rollout.planner for e in episodes if e.sweep))
+    for p in planners:
+        sw = [e for e in episodes if e.sweep and e.rollout.planner == p]
+        keys = {(e.rollout.world, e.rollout.seed) for e in sw}
+        speeds = sorted({e.speed_limit for e in sw} | {e.speed_limit for e in episodes if not e.sweep and e.rollout.planner == p})
+        row = {}
+        for v in speeds:
+            sel = [e for e in sw if e.speed_limit == v] or [e for e in episodes if not e.sweep and e.rollout.planner == p
+                                                             and e.speed_limit == v and (e.rollout.world, e.rollout.seed) in keys]
+            if sel:
+                row[f"{v:g}"] = {"success_rate": _f(np.mean([e.rollout.reached for e in sel])), "episodes": len(sel)}
+        out[p] = row
+    return out
+
+
+def closed_loop_metrics(episodes: list[Episode], leave_tol: float) -> dict:
+    main = [e for e in episodes if not e.sweep]
+    planners = list(dict.fromkeys(e.rollout.planner for e in main))
+    return {p: planner_metrics([e for e in main if e.rollout.planner == p], leave_tol) for p in planners}
+
+
+def all_metrics(pred: Predictions, episodes: list[Episode], leave_tol: float) -> dict:
+    """The whole metrics.json."""
+    cl = closed_loop_metrics(episodes, leave_tol)
+    ratio = None
+    if "classical" in cl and "learned" in cl:
+        a, b = cl["classical"]["latency_ms"]["mean"], cl["learned"]["latency_ms"]["mean"]
+        ratio = _f(a / b) if a is not None and b else None
+    return {"ablation": ablation_metrics(pred), "closed_loop": cl, "speed_sweep": speed_sweep(episodes),
+            "latency_ratio_classical_over_learned": ratio}

@@ -1,0 +1,151 @@
+"""Stage bench: ``main(params, worlds, dataset, primitives, model, baseline, out)`` writes ``out/``.
+
+1. Check every input before anything is written (one-line errors): the dataset has test samples,
+   the worlds are the dataset's and have test worlds, ``model`` is a joint and ``baseline`` an
+   imitation model, both with the dataset's K and Nλ and the very primitive library given.
+2. Ablation on the test split → ``predictions.h5`` (:mod:`e2eplan.bench.ablation`).
+3. Closed loop on the test worlds → ``rollouts.h5`` (:mod:`e2eplan.bench.closed_loop`; sharded over
+   ``workers`` processes or a Dask ``scheduler``; the same rollouts for any split of the work).
+4. ``metrics.json`` recomputed from the two files (:mod:`e2eplan.bench.metrics`), ``report.md``
+   and the plots (``paths.png``, ``latency.png``, ``speed.png``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from e2eplan.config import Params, stage_config
+from e2eplan.errors import ArtifactError
+
+METRICS = "metrics.json"
+REPORT = "report.md"
+PREDICTIONS = "predictions.h5"
+ROLLOUTS = "rollouts.h5"
+PLOTS = ("paths.png", "latency.png", "speed.png")
+
+
+@dataclass
+class Inputs:
+    """What the checks found."""
+
+    test_rows: np.ndarray
+    """Rows of dataset.h5 the ablation plans."""
+    test_worlds: list[str]
+    """Names of the test worlds."""
+
+
+def _model_info(path, what: str) -> tuple[str, int, int, np.ndarray]:
+    """(mode, K, Nλ, primitives) of a model file, via its reader (schema checked)."""
+    from e2eplan.train.io import read_model_file
+
+    mf = read_model_file(path)
+    arch = mf.architecture
+    if "primitives" not in mf.arrays:
+        raise ArtifactError(f"{path}: {what} has no weights/primitives")
+    return mf.mode, int(arch["k"]), int(arch["n_points"]), mf.arrays["primitives"]
+
+
+def check_inputs(params: Params, worlds, dataset, primitives, model, baseline) -> Inputs:
+    """Refuse inputs that do not belong together (ArtifactError, one line naming file and setting)."""
+    from e2eplan.artifacts import open_artifact, require_attr_match
+    from e2eplan.bench.ablation import split_test_rows
+    from e2eplan.expert.io import SPLIT_CODES
+    from e2eplan.primitives.io import read_primitives
+    from e2eplan.render.dataset_io import DATASET_SCHEMA
+    from e2eplan.world.io import content_hash, read_worlds
+
+    with open_artifact(dataset, DATASET_SCHEMA) as f:
+        k, n_points = int(f.attrs["k"]), int(f.attrs["n_points"])
+        split = f["split"][()]
+        d_inputs = json.loads(f.attrs.get("inputs", "{}"))
+    rows = split_test_rows(split, params.bench.max_test_samples)
+    if rows.size == 0:
+        raise ArtifactError(f"{dataset}: no test samples (split code {SPLIT_CODES['test']}); the ablation needs a test split")
+    want_w = (d_inputs.get("worlds") or {}).get("content_sha256")
+    have_w = content_hash(worlds)
+    if want_w and want_w != have_w:
+        raise ArtifactError(f"{worlds}: not the worlds the dataset {dataset} was rendered from (content hash {have_w[:12]}…, dataset names {want_w[:12]}…)")
+    test_worlds = [r.name for r in read_worlds(worlds) if r.split == "test"]
+    if params.bench.episodes_per_world and not test_worlds:
+        raise ArtifactError(f"{worlds}: no test worlds; the closed loop flies the test worlds")
+    lib = read_primitives(primitives)
+    require_attr_match(primitives, "K (primitives) against the dataset's", k, lib.k)
+    require_attr_match(primitives, "Nλ (points per primitive) against the dataset's", n_points, lib.n_points)
+    for path, what, mode in ((model, "--model", "joint"), (baseline, "--baseline", "imitation")):
+        found, mk, mn, prims = _model_info(path, what)
+        if found != mode:
+            raise ArtifactError(f"{path}: {what} must be a model trained in {mode} mode, found a {found} model")
+        require_attr_match(path, f"K of the {what} model against the dataset's", k, mk)
+        require_attr_match(path, f"Nλ of the {what} model against the dataset's", n_points, mn)
+        if prims.shape != lib.primitives.shape or not np.allclose(prims, lib.primitives, atol=1e-5):
+            raise ArtifactError(f"{path}: the {what} model was trained with another primitive library than {primitives}")
+    return Inputs(test_rows=rows, test_worlds=test_worlds)
+
+
+def run_ablation(params: Params, worlds, dataset, model, baseline, rows: np.ndarray, out: Path) -> Path:
+    from e2eplan.bench import ablation
+    from e2eplan.bench.io import write_predictions
+    from e2eplan.render.dataset_io import read_dataset
+    from e2eplan.sim.planners.learned import load_learned
+    from e2eplan.world.io import read_worlds
+
+    b = params.bench
+    data = read_dataset(dataset, rows=rows)
+    world_list = [r.world for r in read_worlds(worlds)]
+    planners = {"joint": load_learned(model, top_k=b.top_k, optimize=True)[0],
+                "imitation": load_learned(baseline, top_k=b.top_k, optimize=True)[0]}
+    pred = ablation.run_ablation(planners, data, np.arange(rows.size), world_list, params.common.drone_radius, b.top_k)
+    pred.sample = rows.astype(np.int64)
+    return write_predictions(out / PREDICTIONS, pred, config=stage_config(params, "common", "bench"),
+                             inputs={"dataset": dataset, "worlds": worlds, "model": model, "baseline": baseline})
+
+
+def run_closed_loop(params: Params, worlds, model, baseline, test_worlds: list[str], out: Path, *, workers: int,
+                    scheduler: str | None, quiet: bool) -> Path:
+    from e2eplan.bench.closed_loop import episode_tasks, run_episode
+    from e2eplan.bench.io import write_rollouts
+    from e2eplan.parallel import run_shards
+
+    models = {"learned": os.fspath(model), "learned-noopt": os.fspath(baseline)}
+    tasks = episode_tasks(params, os.fspath(worlds), test_worlds, models)
+    episodes = run_shards(run_episode, tasks, workers=workers, scheduler=scheduler, description="bench episodes",
+                          unit="episodes", quiet=quiet)
+    return write_rollouts(out / ROLLOUTS, episodes, body_radius=params.sim.quadrotor.body_radius,
+                          config=stage_config(params, "common", "record_experts", "sim", "bench"),
+                          inputs={"worlds": worlds, "model": model, "baseline": baseline})
+
+
+def main(params: Params, worlds, dataset, primitives, model, baseline, out, *, workers: int = 1,
+         scheduler: str | None = None, quiet: bool = False) -> Path:
+    """Run the whole benchmark into the folder ``out``; returns the path of metrics.json."""
+    from e2eplan.bench import metrics as M
+    from e2eplan.bench.io import read_predictions, read_rollouts
+    from e2eplan.bench.plot import save_plots
+    from e2eplan.bench.report import write_report
+
+    inputs = check_inputs(params, worlds, dataset, primitives, model, baseline)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    pred_path = run_ablation(params, worlds, dataset, model, baseline, inputs.test_rows, out)
+    t1 = time.perf_counter()
+    roll_path = run_closed_loop(params, worlds, model, baseline, inputs.test_worlds, out, workers=workers,
+                                scheduler=scheduler, quiet=quiet)
+    t2 = time.perf_counter()
+    pred, episodes = read_predictions(pred_path), read_rollouts(roll_path)
+    metrics = M.all_metrics(pred, episodes, params.bench.leave_tol)
+    metrics_path = out / METRICS
+    tmp = metrics_path.with_name("." + METRICS + ".tmp")
+    tmp.write_text(json.dumps(metrics, indent=2, sort_keys=False) + "\n")
+    os.replace(tmp, metrics_path)
+    run = {"workers": workers, "scheduler": scheduler, "ablation_s": t1 - t0, "closed_loop_s": t2 - t1,
+           "load": os.getloadavg()[0] if hasattr(os, "getloadavg") else None, "test_worlds": inputs.test_worlds}
+    save_plots(episodes, worlds, out, params, metrics["speed_sweep"])
+    write_report(out / REPORT, metrics, episodes, params, run)
+    return metrics_path
