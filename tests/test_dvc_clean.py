@@ -72,3 +72,11 @@ def test_caches_in_the_source_tree_do_not_change_dvc_status(tmp_path):
     finally:
         for p in probes:
             p.unlink(missing_ok=True)
+
+
+@pytest.mark.skipif(shutil.which("git") is None or not (ROOT / ".git").exists(), reason="needs git and a checkout")
+def test_dvc_lock_is_not_git_ignored():
+    """DVC refuses to write a git-ignored dvc.lock ("'dvc.lock' is git-ignored"), so `dvc repro`
+    on a fresh clone would fail at the first stage."""
+    proc = subprocess.run(["git", "check-ignore", "-q", "dvc.lock"], cwd=ROOT, capture_output=True)
+    assert proc.returncode == 1, "dvc.lock is git-ignored: dvc repro cannot record a run"
