@@ -6,10 +6,13 @@ import numpy as np
 from e2eplan.traj import minco, poly
 
 
-def feasible_corridor(seed, n_pieces=4, lam=5, half=0.5, boxes=False):
+def feasible_corridor(seed, n_pieces=4, lam=5, half=0.5, boxes=False, overlap=0.2):
     """→ head, tail (3, 3), centers (Nλ, 3), half (Nλ,) or (Nλ, 3), reference coeffs, T.
 
     ``seed`` is an int or a ``numpy.random.Generator`` (drawn from in place, for a sequence).
+    Consecutive cubes overlap by at least ``overlap``·half along every axis (both grown by half
+    the shortfall where the random draw left them apart), so a trajectory can pass from one to
+    the next without leaving their union, and the reference stays inside every cube.
     """
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     goal = np.array([rng.uniform(5.0, 9.0), rng.uniform(-3.0, 3.0), rng.uniform(-1.0, 1.0)])
@@ -31,4 +34,11 @@ def feasible_corridor(seed, n_pieces=4, lam=5, half=0.5, boxes=False):
         h = np.full(M, half)
         centers = pts + rng.uniform(-0.4, 0.4, size=(M, 3)) * half
     centers[-1] = goal
+    h = np.array(h, dtype=float)
+    hh = h if boxes else h[:, None]
+    for k in range(M - 1):
+        short = np.abs(centers[k + 1] - centers[k]) + overlap * half - (hh[k] + hh[k + 1])
+        grow = 0.5 * np.maximum(short if boxes else short.max(), 0.0)
+        hh[k] += grow
+        hh[k + 1] += grow
     return head, tail, centers, h, ref, T
