@@ -1,4 +1,5 @@
-"""End to end: the tiny preset through every stage, by the CLI and by `dvc repro`."""
+"""End to end: the tiny preset through every stage by `dvc repro` (which runs the CLI commands of
+dvc.yaml); the README test runs the same stages by hand with --preset tiny."""
 
 import json
 import os
@@ -23,42 +24,6 @@ def inspect(path, cwd):
     return json.loads(cli("inspect", str(path), "--json", cwd=cwd).stdout)
 
 
-def test_tiny_pipeline_by_cli(tmp_path):
-    t = ["--preset", "tiny", "-q"]
-    cli("gen-worlds", "--out", "worlds.h5", *t, cwd=tmp_path)
-    cli("record-experts", "--worlds", "worlds.h5", "--out", "experts.h5", "--workers", "2", *t, cwd=tmp_path)
-    cli("build-primitives", "--experts", "experts.h5", "--out", "primitives.h5", "--png", "primitives.png", *t, cwd=tmp_path)
-    cli("render-dataset", "--worlds", "worlds.h5", "--experts", "experts.h5", "--primitives", "primitives.h5",
-        "--out", "dataset.h5", "--png", "dataset.png", *t, cwd=tmp_path)
-    infos = {name: inspect(tmp_path / f"{name}.h5", tmp_path) for name in ("worlds", "experts", "primitives", "dataset")}
-    for name, info in infos.items():
-        assert info["valid"], (name, info["problems"])
-    experts = infos["experts"]["summary"]
-    assert experts["trajectories"] >= 100
-    assert set(experts["by_split"]) == {"train", "val", "test"} and experts["by_split"]["test"] > 0
-    assert infos["primitives"]["summary"]["k"] == 8
-    assert infos["dataset"]["summary"]["samples"] == experts["trajectories"]
-    # provenance chains: each artifact names the hash of what it was built from
-    assert infos["dataset"]["inputs"]["experts"]["content_sha256"] == infos["experts"]["content_sha256"]
-    assert infos["primitives"]["inputs"]["experts"]["content_sha256"] == infos["experts"]["content_sha256"]
-    assert infos["experts"]["inputs"]["worlds"]["content_sha256"] == infos["worlds"]["content_sha256"]
-    cli("train", "--dataset", "dataset.h5", "--primitives", "primitives.h5", "--worlds", "worlds.h5", "--mode", "imitation",
-        "--out", "model-imitation.h5", *t, cwd=tmp_path)
-    cli("train", "--dataset", "dataset.h5", "--primitives", "primitives.h5", "--worlds", "worlds.h5", "--mode", "joint",
-        "--init", "model-imitation.h5", "--out", "model.h5", *t, cwd=tmp_path)
-    models = {name: inspect(tmp_path / f"{name}.h5", tmp_path) for name in ("model-imitation", "model")}
-    for name, info in models.items():
-        assert info["valid"], (name, info["problems"])
-        assert info["inputs"]["dataset"]["content_sha256"] == infos["dataset"]["content_sha256"]
-    assert models["model"]["summary"]["mode"] == "joint" and models["model"]["inputs"]["init"]["content_sha256"] == models["model-imitation"]["content_sha256"]
-    assert len(models["model-imitation"]["summary"]["history"]) == 2
-    assert (tmp_path / "model-imitation_live" / "plots" / "metrics" / "val" / "top1.tsv").read_text().startswith("step\ttop1\n")
-    cli("inspect", "experts.h5", "--png", "experts.png", cwd=tmp_path)
-    cli("inspect", "model.h5", "--png", "model.png", cwd=tmp_path)
-    for png in ("primitives.png", "dataset.png", "experts.png", "model.png"):
-        assert (tmp_path / png).read_bytes()[:4] == b"\x89PNG"
-
-
 @pytest.mark.skipif(shutil.which("dvc") is None, reason="dvc not installed")
 def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
     shutil.copy(ROOT / "dvc.yaml", tmp_path / "dvc.yaml")
@@ -76,8 +41,30 @@ def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
     out = dvc("repro", "train_joint")
     for stage in ("gen_worlds", "record_experts", "build_primitives", "render_dataset", "train_imitation", "train_joint"):
         assert f"Running stage '{stage}'" in out
-    assert inspect(tmp_path / "dataset.h5", tmp_path)["valid"]
-    assert inspect(tmp_path / "model.h5", tmp_path)["summary"]["mode"] == "joint"
+    # the artifacts dvc wrote (by the CLI commands of dvc.yaml): valid, with provenance chains
+    infos = {name: inspect(tmp_path / f"{name}.h5", tmp_path) for name in ("worlds", "experts", "primitives", "dataset")}
+    for name, info in infos.items():
+        assert info["valid"], (name, info["problems"])
+    experts = infos["experts"]["summary"]
+    assert experts["trajectories"] >= 100
+    assert set(experts["by_split"]) == {"train", "val", "test"} and experts["by_split"]["test"] > 0
+    assert infos["primitives"]["summary"]["k"] == 8
+    assert infos["dataset"]["summary"]["samples"] == experts["trajectories"]
+    assert infos["dataset"]["inputs"]["experts"]["content_sha256"] == infos["experts"]["content_sha256"]
+    assert infos["primitives"]["inputs"]["experts"]["content_sha256"] == infos["experts"]["content_sha256"]
+    assert infos["experts"]["inputs"]["worlds"]["content_sha256"] == infos["worlds"]["content_sha256"]
+    models = {name: inspect(tmp_path / f"{name}.h5", tmp_path) for name in ("model-imitation", "model")}
+    for name, info in models.items():
+        assert info["valid"], (name, info["problems"])
+        assert info["inputs"]["dataset"]["content_sha256"] == infos["dataset"]["content_sha256"]
+    assert models["model"]["summary"]["mode"] == "joint"
+    assert models["model"]["inputs"]["init"]["content_sha256"] == models["model-imitation"]["content_sha256"]
+    assert len(models["model-imitation"]["summary"]["history"]) == 2
+    assert (tmp_path / "train_imitation" / "plots" / "metrics" / "val" / "top1.tsv").read_text().startswith("step\ttop1\n")
+    cli("inspect", "experts.h5", "--png", "experts.png", cwd=tmp_path)
+    cli("inspect", "model.h5", "--png", "model.png", cwd=tmp_path)
+    for png in ("primitives.png", "dataset.png", "experts.png", "model.png"):
+        assert (tmp_path / png).read_bytes()[:4] == b"\x89PNG"
     assert json.loads((tmp_path / "train_joint" / "metrics.json").read_text())["val"]["samples"] > 0
     assert "Running stage" not in dvc("repro", "train_joint")  # nothing changed: nothing reruns
     (tmp_path / "params.yaml").write_text(params.replace("  k: 8\n", "  k: 6\n"))

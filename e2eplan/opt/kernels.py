@@ -122,14 +122,24 @@ def penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, w
                 wp[d] = 0.0
                 wv[d] = 0.0
                 wa[d] = 0.0
-            if point:
-                cost += _cube_term(st, centers, half, k, prm, prm.w_cube, wp)
-            elif prm.w_between > 0.0:
-                if this:
-                    cost += _cube_term(st, centers, half, k, prm, prm.w_between, wp)
-                kp = prev_cube(k, head_in) if prev else -1
-                if kp >= 0:
-                    cost += _cube_term(st, centers, half, kp, prm, prm.w_between, wp)
+            # the membership tests are written out here, not called: a call that passes the
+            # arrays costs ~100 ns of reference counting, as much as the rest of the sample, and
+            # almost every sample is inside its cubes (penalty and gradient 0)
+            kp = -1
+            if not point and prm.w_between > 0.0 and prev:
+                kp = prev_cube(k, head_in)
+            own = point or (prm.w_between > 0.0 and this)
+            out_k = False
+            out_p = False
+            for d in range(3):
+                if own and abs(st[0, d] - centers[k, d]) > half[k, d] - prm.cube_margin:
+                    out_k = True
+                if kp >= 0 and abs(st[0, d] - centers[kp, d]) > half[kp, d] - prm.cube_margin:
+                    out_p = True
+            if out_k:
+                cost += _cube_term(st, centers, half, k, prm, prm.w_cube if point else prm.w_between, wp)
+            if out_p:
+                cost += _cube_term(st, centers, half, kp, prm, prm.w_between, wp)
             if not _within_limits(st, prm):
                 pv, vx, vy, vz = norm_limit_s(st[1, 0], st[1, 1], st[1, 2], prm.v_max, prm.mu_dyn)
                 pa, ax, ay, az = norm_limit_s(st[2, 0], st[2, 1], st[2, 2], prm.a_max, prm.mu_dyn)
