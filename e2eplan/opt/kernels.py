@@ -68,21 +68,14 @@ class KernelParams(NamedTuple):
 
 
 @jitable
-def _cube_term(st, centers, half, k, prm, w, wp) -> float:
-    """w · cube penalty of the position st[0] (st (4, 3)) against cube k (shrunk by
-    cube_margin); wp (3,) += its gradient in the position."""
-    inside = True
-    for d in range(3):
-        if abs(st[0, d] - centers[k, d]) > half[k, d] - prm.cube_margin:
-            inside = False
-    if inside:  # the usual case: the penalty and its gradient are 0
-        return 0.0
-    val = 0.0
-    for d in range(3):
-        v, g = cube_axis_s(st[0, d], centers[k, d], half[k, d] - prm.cube_margin, prm.mu_cube)
-        val += v
-        wp[d] += w * g
-    return w * val
+def _cube_term(px, py, pz, cx, cy, cz, hx, hy, hz, mu):
+    """Cube penalty of the position (px, py, pz) against the cube of centre (cx, cy, cz) and
+    half extents (hx, hy, hz) (already shrunk by cube_margin) → (value, ∂/∂px, ∂/∂py, ∂/∂pz).
+    Scalars only: a call that passes arrays pays their reference counting."""
+    vx, gx = cube_axis_s(px, cx, hx, mu)
+    vy, gy = cube_axis_s(py, cy, hy, mu)
+    vz, gz = cube_axis_s(pz, cz, hz, mu)
+    return vx + vy + vz, gx, gy, gz
 
 
 @jitable
@@ -136,10 +129,17 @@ def penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, w
                     out_k = True
                 if kp >= 0 and abs(st[0, d] - centers[kp, d]) > half[kp, d] - prm.cube_margin:
                     out_p = True
-            if out_k:
-                cost += _cube_term(st, centers, half, k, prm, prm.w_cube if point else prm.w_between, wp)
-            if out_p:
-                cost += _cube_term(st, centers, half, kp, prm, prm.w_between, wp)
+            for kk, out, w in ((k, out_k, prm.w_cube if point else prm.w_between), (kp, out_p, prm.w_between)):
+                if out:
+                    m = prm.cube_margin
+                    v, gx, gy, gz = _cube_term(st[0, 0], st[0, 1], st[0, 2],
+                                               centers[kk, 0], centers[kk, 1], centers[kk, 2],
+                                               half[kk, 0] - m, half[kk, 1] - m, half[kk, 2] - m,
+                                               prm.mu_cube)
+                    cost += w * v
+                    wp[0] += w * gx
+                    wp[1] += w * gy
+                    wp[2] += w * gz
             if not _within_limits(st, prm):
                 pv, vx, vy, vz = norm_limit_s(st[1, 0], st[1, 1], st[1, 2], prm.v_max, prm.mu_dyn)
                 pa, ax, ay, az = norm_limit_s(st[2, 0], st[2, 1], st[2, 2], prm.a_max, prm.mu_dyn)
