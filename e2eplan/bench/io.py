@@ -35,7 +35,8 @@ import numpy as np
 
 from e2eplan.artifacts import DatasetSpec, Schema, open_artifact, register_schema, write_artifact, write_dataset
 from e2eplan.errors import ArtifactError
-from e2eplan.sim.loop import END_REASONS, Rollout
+from e2eplan.sim.io import read_rollout_group, write_rollout_group
+from e2eplan.sim.loop import Rollout
 
 MODELS = ("imitation", "joint")
 """The ablation's groups: the imitation (w/o Opt.) and the joint (w/ Opt.) model."""
@@ -234,39 +235,17 @@ def _strings(values) -> np.ndarray:
     return np.array([str(v) for v in values], dtype=h5py.string_dtype()).reshape(-1)
 
 
-def _decode(arr) -> list[str]:
-    return [s.decode() if isinstance(s, bytes) else str(s) for s in arr]
-
-
 def write_rollouts(path: str | os.PathLike, episodes: list[Episode], *, body_radius: float, config: dict, inputs: dict) -> Path:
     with write_artifact(path, ROLLOUTS_SCHEMA, config=config, inputs=inputs) as f:
         eg = f.create_group("episodes")
         for i, ep in enumerate(episodes):
-            r = ep.rollout
             g = eg.create_group(f"{i:05d}")
-            for name in ("time", "position", "velocity", "quaternion", "reference"):
-                write_dataset(g, name, np.asarray(getattr(r, name), dtype=np.float64))
-            pg = g.create_group("plans")
-            write_dataset(pg, "time", r.plan_time.astype(np.float64))
-            write_dataset(pg, "latency_ms", r.plan_latency_ms.astype(np.float64))
-            write_dataset(pg, "objective", r.plan_objective.astype(np.float64))
-            write_dataset(pg, "ok", r.plan_ok.astype(bool))
-            write_dataset(pg, "reason", _strings(r.plan_reason))
-            write_dataset(pg, "action", _strings(r.plan_action))
-            write_dataset(pg, "coeffs", r.plan_coeffs.astype(np.float64))
-            write_dataset(pg, "durations", r.plan_durations.astype(np.float64))
-            lat = pg.create_group("latency")
-            for part, v in sorted(r.plan_parts_ms.items()):
-                write_dataset(lat, part, np.asarray(v, dtype=np.float64))
+            write_rollout_group(g, ep.rollout, body_radius=body_radius)
+            pg = g["plans"]
             for name in CALL_NAMES:
                 if name in ep.calls:
                     write_dataset(pg, name, ep.calls[name])
-            a = g.attrs
-            a["world"], a["planner"], a["seed"] = r.world, r.planner, np.int64(r.seed)
-            a["start"], a["goal"] = np.asarray(r.start, np.float64), np.asarray(r.goal, np.float64)
-            a["reached"], a["collided"] = bool(r.reached), bool(r.collided)
-            a["flight_time"], a["min_clearance"] = float(r.flight_time), float(r.min_clearance)
-            a["end_reason"], a["mean_speed"], a["body_radius"] = r.end_reason, float(r.mean_speed), float(body_radius)
+            a = g.attrs  # the bench's own, beside the rollout's
             a["speed_limit"], a["sweep"] = float(ep.speed_limit), bool(ep.sweep)
             a["event"], a["event_time"], a["cause"] = ep.event, float(ep.event_time), ep.cause
             a["wall_s"] = float(ep.wall_s)
@@ -282,21 +261,9 @@ def write_rollouts(path: str | os.PathLike, episodes: list[Episode], *, body_rad
 
 
 def _read_episode(g: h5py.Group) -> Episode:
+    r = read_rollout_group(g, f"{g.file.filename}: {g.name}")
     pg = g["plans"]
     a = g.attrs
-    end = str(a["end_reason"])
-    if end not in END_REASONS:
-        raise ArtifactError(f"{g.file.filename}: {g.name}: end_reason {end!r} not one of {END_REASONS}")
-    r = Rollout(
-        time=g["time"][()], position=g["position"][()], velocity=g["velocity"][()], quaternion=g["quaternion"][()],
-        reference=g["reference"][()], plan_time=pg["time"][()], plan_latency_ms=pg["latency_ms"][()],
-        plan_parts_ms={k: v[()] for k, v in pg["latency"].items()}, plan_objective=pg["objective"][()],
-        plan_ok=pg["ok"][()].astype(bool), plan_reason=_decode(pg["reason"][()]), plan_action=_decode(pg["action"][()]),
-        plan_coeffs=pg["coeffs"][()], plan_durations=pg["durations"][()],
-        world=str(a["world"]), planner=str(a["planner"]), seed=int(a["seed"]),
-        start=np.asarray(a["start"], np.float64), goal=np.asarray(a["goal"], np.float64),
-        reached=bool(a["reached"]), collided=bool(a["collided"]), flight_time=float(a["flight_time"]),
-        min_clearance=float(a["min_clearance"]), end_reason=end)
     calls = {n: pg[n][()] for n in CALL_NAMES if n in pg}
     return Episode(rollout=r, speed_limit=float(a["speed_limit"]), sweep=bool(a["sweep"]), calls=calls,
                    event=str(a["event"]), event_time=float(a["event_time"]), cause=str(a["cause"]),

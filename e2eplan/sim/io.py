@@ -89,38 +89,76 @@ ROLLOUT_SCHEMA = register_schema(
 )
 
 
+def write_rollout_group(g: h5py.Group, rollout: Rollout, *, body_radius: float) -> None:
+    """One episode's datasets, ``plans`` group and attributes into ``g`` (a file's root, or one
+    group of the bench's ``e2eplan/rollouts``): the layout of schema ``e2eplan/rollout``."""
+    r = rollout
+    for name in ("time", "position", "velocity", "quaternion", "reference"):
+        write_dataset(g, name, np.asarray(getattr(r, name), dtype=np.float64))
+    pg = g.create_group("plans")
+    write_dataset(pg, "time", r.plan_time.astype(np.float64))
+    write_dataset(pg, "latency_ms", r.plan_latency_ms.astype(np.float64))
+    write_dataset(pg, "objective", r.plan_objective.astype(np.float64))
+    write_dataset(pg, "ok", r.plan_ok.astype(bool))
+    write_dataset(pg, "reason", np.array(r.plan_reason, dtype=h5py.string_dtype()).reshape(-1))
+    write_dataset(pg, "action", np.array(r.plan_action, dtype=h5py.string_dtype()).reshape(-1))
+    write_dataset(pg, "coeffs", r.plan_coeffs.astype(np.float64))
+    write_dataset(pg, "durations", r.plan_durations.astype(np.float64))
+    lat = pg.create_group("latency")
+    for part, v in sorted(r.plan_parts_ms.items()):
+        write_dataset(lat, part, np.asarray(v, dtype=np.float64))
+    g.attrs["world"] = r.world
+    g.attrs["planner"] = r.planner
+    g.attrs["seed"] = np.int64(r.seed)
+    g.attrs["start"] = np.asarray(r.start, dtype=np.float64)
+    g.attrs["goal"] = np.asarray(r.goal, dtype=np.float64)
+    g.attrs["reached"] = bool(r.reached)
+    g.attrs["collided"] = bool(r.collided)
+    g.attrs["flight_time"] = float(r.flight_time)
+    g.attrs["min_clearance"] = float(r.min_clearance)
+    g.attrs["end_reason"] = r.end_reason
+    g.attrs["body_radius"] = float(body_radius)
+    g.attrs["mean_speed"] = float(r.mean_speed)
+
+
 def write_rollout(path: str | os.PathLike, rollout: Rollout, *, body_radius: float, config: dict[str, Any],
                   inputs: dict[str, str | os.PathLike]) -> Path:
     """Write one episode as schema ``e2eplan/rollout`` (atomic)."""
-    r = rollout
     with write_artifact(path, ROLLOUT_SCHEMA, config=config, inputs=inputs) as f:
-        for name in ("time", "position", "velocity", "quaternion", "reference"):
-            write_dataset(f, name, np.asarray(getattr(r, name), dtype=np.float64))
-        g = f.create_group("plans")
-        write_dataset(g, "time", r.plan_time.astype(np.float64))
-        write_dataset(g, "latency_ms", r.plan_latency_ms.astype(np.float64))
-        write_dataset(g, "objective", r.plan_objective.astype(np.float64))
-        write_dataset(g, "ok", r.plan_ok.astype(bool))
-        write_dataset(g, "reason", np.array(r.plan_reason, dtype=h5py.string_dtype()).reshape(-1))
-        write_dataset(g, "action", np.array(r.plan_action, dtype=h5py.string_dtype()).reshape(-1))
-        write_dataset(g, "coeffs", r.plan_coeffs.astype(np.float64))
-        write_dataset(g, "durations", r.plan_durations.astype(np.float64))
-        lat = g.create_group("latency")
-        for part, v in sorted(r.plan_parts_ms.items()):
-            write_dataset(lat, part, v.astype(np.float64))
-        f.attrs["world"] = r.world
-        f.attrs["planner"] = r.planner
-        f.attrs["seed"] = np.int64(r.seed)
-        f.attrs["start"] = np.asarray(r.start, dtype=np.float64)
-        f.attrs["goal"] = np.asarray(r.goal, dtype=np.float64)
-        f.attrs["reached"] = bool(r.reached)
-        f.attrs["collided"] = bool(r.collided)
-        f.attrs["flight_time"] = float(r.flight_time)
-        f.attrs["min_clearance"] = float(r.min_clearance)
-        f.attrs["end_reason"] = r.end_reason
-        f.attrs["body_radius"] = float(body_radius)
-        f.attrs["mean_speed"] = float(r.mean_speed)
+        write_rollout_group(f, rollout, body_radius=body_radius)
     return Path(path)
+
+
+def read_rollout_group(f: h5py.Group, where: str) -> Rollout:
+    """The episode stored in ``f`` by :func:`write_rollout_group` (``wall_s`` empty); ``where``
+    names it in errors. Datasets added to the layout later read as empty when missing."""
+    g = f["plans"]
+    P = g["time"].shape[0]
+    K = f["time"].shape[0]
+
+    def strings(name: str) -> list[str]:
+        if name not in g:
+            return [""] * P
+        return [s.decode() if isinstance(s, bytes) else str(s) for s in g[name][()]]
+
+    end = str(f.attrs.get("end_reason", "reached" if f.attrs["reached"] else "collision" if f.attrs["collided"] else "timeout"))
+    if end not in END_REASONS:
+        raise ArtifactError(f"{where}: end_reason {end!r} not one of {END_REASONS}")
+    N = g["coeffs"].shape[1] if "coeffs" in g else 0
+    return Rollout(
+        time=f["time"][()], position=f["position"][()], velocity=f["velocity"][()], quaternion=f["quaternion"][()],
+        reference=f["reference"][()] if "reference" in f else np.full((K, 3), np.nan),
+        plan_time=g["time"][()], plan_latency_ms=g["latency_ms"][()],
+        plan_parts_ms={k: v[()] for k, v in g["latency"].items()} if "latency" in g else {},
+        plan_objective=g["objective"][()], plan_ok=g["ok"][()].astype(bool),
+        plan_reason=strings("reason"), plan_action=strings("action"),
+        plan_coeffs=g["coeffs"][()] if "coeffs" in g else np.zeros((P, 0, 6, 3)),
+        plan_durations=g["durations"][()] if "durations" in g else np.zeros((P, N)),
+        world=str(f.attrs["world"]), planner=str(f.attrs["planner"]), seed=int(f.attrs["seed"]),
+        start=np.asarray(f.attrs["start"], dtype=np.float64), goal=np.asarray(f.attrs["goal"], dtype=np.float64),
+        reached=bool(f.attrs["reached"]), collided=bool(f.attrs["collided"]),
+        flight_time=float(f.attrs["flight_time"]), min_clearance=float(f.attrs["min_clearance"]), end_reason=end,
+    )
 
 
 def read_rollout(path: str | os.PathLike) -> Rollout:
@@ -129,30 +167,4 @@ def read_rollout(path: str | os.PathLike) -> Rollout:
         missing = [n for n in DATASETS if n not in f] + [a for a in ROOT_ATTRS if a not in f.attrs]
         if missing:
             raise ArtifactError(f"{path}: missing {missing[0]}")
-        g = f["plans"]
-        P = g["time"].shape[0]
-        K = f["time"].shape[0]
-
-        def strings(name: str) -> list[str]:
-            if name not in g:
-                return [""] * P
-            return [s.decode() if isinstance(s, bytes) else str(s) for s in g[name][()]]
-
-        end = str(f.attrs.get("end_reason", "reached" if f.attrs["reached"] else "collision" if f.attrs["collided"] else "timeout"))
-        if end not in END_REASONS:
-            raise ArtifactError(f"{path}: end_reason {end!r} not one of {END_REASONS}")
-        N = g["coeffs"].shape[1] if "coeffs" in g else 0
-        return Rollout(
-            time=f["time"][()], position=f["position"][()], velocity=f["velocity"][()], quaternion=f["quaternion"][()],
-            reference=f["reference"][()] if "reference" in f else np.full((K, 3), np.nan),
-            plan_time=g["time"][()], plan_latency_ms=g["latency_ms"][()],
-            plan_parts_ms={k: v[()] for k, v in g["latency"].items()} if "latency" in g else {},
-            plan_objective=g["objective"][()], plan_ok=g["ok"][()].astype(bool),
-            plan_reason=strings("reason"), plan_action=strings("action"),
-            plan_coeffs=g["coeffs"][()] if "coeffs" in g else np.zeros((P, 0, 6, 3)),
-            plan_durations=g["durations"][()] if "durations" in g else np.zeros((P, N)),
-            world=str(f.attrs["world"]), planner=str(f.attrs["planner"]), seed=int(f.attrs["seed"]),
-            start=np.asarray(f.attrs["start"], dtype=np.float64), goal=np.asarray(f.attrs["goal"], dtype=np.float64),
-            reached=bool(f.attrs["reached"]), collided=bool(f.attrs["collided"]),
-            flight_time=float(f.attrs["flight_time"]), min_clearance=float(f.attrs["min_clearance"]), end_reason=end,
-        )
+        return read_rollout_group(f, os.fspath(path))
