@@ -12,7 +12,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "render"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_cases import bench_params  # noqa: E402
-from render_synthetic import make_primitives, params, save_experts, straight_experts  # noqa: E402
+from render_synthetic import tiny_rendered_data  # noqa: E402
 
 
 
@@ -40,20 +40,12 @@ def bench_data(tmp_path_factory):
     """worlds.h5 (3 worlds of 30 m, one per split), experts, primitives (k = 3), dataset.h5, and
     model-imitation.h5 / model.h5 (seeded untrained networks: the bench tests check the benchmark's
     bookkeeping, not the models; tests/train trains them)."""
-    from e2eplan.render.stage import main as render
-    from e2eplan.world.stage import main as gen_worlds
-
-    d = tmp_path_factory.mktemp("bench_data")
-    worlds = gen_worlds(params("gen_worlds.count=3", "gen_worlds.width=30", "gen_worlds.length=30",
-                               "gen_worlds.val_fraction=0.34", "gen_worlds.test_fraction=0.33"), d / "worlds.h5", quiet=True)
-    experts = save_experts(d / "experts.h5", straight_experts(worlds, rows_per_world=8), worlds)
-    primitives = make_primitives(experts, d / "primitives.h5", k=3)
-    dataset = render(params("build_primitives.k=3"), worlds, experts, primitives, d / "dataset.h5", quiet=True)
+    data = tiny_rendered_data(tmp_path_factory.mktemp("bench_data"))
+    d, primitives = data["dir"], data["primitives"]
     p = bench_params()
     baseline = write_untrained_model(p, primitives, d / "model-imitation.h5", "imitation", seed=0)
     model = write_untrained_model(p, primitives, d / "model.h5", "joint", seed=1)
-    return {"dir": d, "worlds": worlds, "experts": experts, "primitives": primitives, "dataset": dataset,
-            "baseline": baseline, "model": model}
+    return {**data, "baseline": baseline, "model": model}
 
 
 @pytest.fixture(scope="session")

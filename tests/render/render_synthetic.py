@@ -75,3 +75,26 @@ def make_primitives(experts_path: Path, out: Path, k: int = 3, overrides: tuple[
     from e2eplan.primitives.stage import main
 
     return main(params(f"build_primitives.k={k}", *overrides), experts_path, out, quiet=True)
+
+
+TRAIN_OVERRIDES = (
+    "train.imitation.epochs=2", "train.imitation.batch=8", "train.joint.epochs=1", "train.joint.batch=4",
+    "train.joint.samples_per_epoch=8", "train.network.channels=[4,8,8,8]", "train.network.latent=32",
+    "train.network.state_hidden=16", "train.network.head_hidden=32", "train.min_primitive_count=0",
+    "train.eval_batch=64",
+)
+"""A network and schedule small enough for a test to train in seconds (the train and bench tests)."""
+
+
+def tiny_rendered_data(d: Path) -> dict:
+    """worlds.h5 (3 worlds of 30 m, one per split), experts.h5 (8 straight rows per world),
+    primitives.h5 (k = 3) and dataset.h5 (rendered) in ``d``: name → path, and ``dir``."""
+    from e2eplan.render.stage import main as render
+    from e2eplan.world.stage import main as gen_worlds
+
+    worlds = gen_worlds(params("gen_worlds.count=3", "gen_worlds.width=30", "gen_worlds.length=30",
+                               "gen_worlds.val_fraction=0.34", "gen_worlds.test_fraction=0.33"), d / "worlds.h5", quiet=True)
+    experts = save_experts(d / "experts.h5", straight_experts(worlds, rows_per_world=8), worlds)
+    primitives = make_primitives(experts, d / "primitives.h5", k=3)
+    dataset = render(params("build_primitives.k=3"), worlds, experts, primitives, d / "dataset.h5", quiet=True)
+    return {"dir": d, "worlds": worlds, "experts": experts, "primitives": primitives, "dataset": dataset}
