@@ -329,15 +329,35 @@ def check_output(
         inp = Path(inp)
         if inp.resolve() == target or (inp.exists() and path.exists() and os.path.samefile(inp, path)):
             raise ConfigError(f"{option} {path}: is also an input; the stage would replace what it reads")
-    parent = path.parent if str(path.parent) else Path(".")
+    _probe_writable(path.parent if str(path.parent) else Path("."), path, option)
+    return path
+
+
+def check_output_dir(path: str | os.PathLike, *, option: str = "--out") -> Path:
+    """Refuse an output folder before any work, creating nothing: an existing file (ConfigError,
+    exit 2), or a folder whose nearest existing ancestor cannot be written (ArtifactError)."""
+    from e2eplan.errors import ConfigError
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{option} {path}: exists and is not a directory; this stage writes a folder")
+    base = path.absolute()
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
+        raise ArtifactError(f"{option} {path}: cannot write there ({base} is not a writable directory)")
+    return path
+
+
+def _probe_writable(directory: Path, shown: Path, option: str) -> None:
+    """Make ``directory`` and create and delete a file in it, or ArtifactError naming ``shown``."""
     try:
-        parent.mkdir(parents=True, exist_ok=True)
-        probe = parent / f".{path.name}.probe-{os.getpid()}"
+        directory.mkdir(parents=True, exist_ok=True)
+        probe = directory / f".{shown.name}.probe-{os.getpid()}"
         probe.touch()
         probe.unlink()
     except OSError as exc:
-        raise ArtifactError(f"{option} {path}: cannot write there ({exc.strerror or exc})") from None
-    return path
+        raise ArtifactError(f"{option} {shown}: cannot write there ({exc.strerror or exc})") from None
 
 
 @contextlib.contextmanager

@@ -334,7 +334,10 @@ def bench(
     """The paper's two tables: the ablation on the test split and the closed loop on the test worlds."""
     from e2eplan.bench import stage
 
+    from e2eplan.artifacts import check_output_dir
+
     p = _params(preset, params, set_)
+    check_output_dir(out)
     path = stage.main(p, _input(worlds, "--worlds"), _input(dataset, "--dataset"), _input(primitives, "--primitives"),
                       _input(model, "--model"), _input(baseline, "--baseline"), out, workers=workers, scheduler=scheduler, quiet=quiet)
     _done(path)

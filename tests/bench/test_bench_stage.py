@@ -219,3 +219,28 @@ def test_cli_bad_baseline_one_line_exit_1(bench_data, tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "imitation mode" in lines[0] and "Traceback" not in proc.stderr
     assert not out.exists()
+
+
+def test_cli_out_that_is_a_file_one_line_exit_2_before_any_work(bench_data, tmp_path):
+    d = bench_data
+    env = {**os.environ, "DVC_NO_ANALYTICS": "1", "OMP_NUM_THREADS": "1"}
+    out = tmp_path / "bench"
+    out.write_text("not a folder")
+    proc = subprocess.run([sys.executable, "-m", "e2eplan.cli", "bench", "--worlds", str(d["worlds"]), "--dataset", str(d["dataset"]),
+                           "--primitives", str(d["primitives"]), "--model", str(d["model"]), "--baseline", str(d["baseline"]),
+                           "--out", str(out), "-q"], capture_output=True, text=True, env=env, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "not a directory" in lines[0] and "Traceback" not in proc.stderr
+    assert out.read_text() == "not a folder"
+
+
+def test_output_folder_check_creates_nothing_and_refuses_an_unwritable_parent(tmp_path):
+    from e2eplan.artifacts import check_output_dir
+
+    target = tmp_path / "a" / "b"
+    assert check_output_dir(target) == target and not (tmp_path / "a").exists()
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(ArtifactError, match="cannot write there"):
+        check_output_dir(blocker / "bench")  # the nearest existing ancestor is a file
