@@ -219,14 +219,14 @@ class CubeTrajectoryLayer(nn.Module):
         x_np = _np(x)
         rows = np.arange(x_np.shape[0])
         xs, H, cost, _, gnorm, _, _ = polish(x_np, rows)
-        stationary = lambda g, J: np.isfinite(g) & (g <= self.polish_tol * np.maximum(1.0, np.abs(J)))  # noqa: E731
-        retry = rows[~stationary(gnorm, cost)]
+        stationary = np.isfinite(gnorm) & (gnorm <= self.polish_tol * np.maximum(1.0, np.abs(cost)))  # forward()'s rule
+        retry = rows[~stationary]
         if self.retry_iterations > 0 and retry.size:
             slow = dataclasses.replace(self.options, grad_tol=1e-7, max_iterations=self.retry_iterations)
             start = np.where(np.isfinite(xs[retry]), xs[retry], x_np[retry])
             res = plan_in_cubes_batch(*(a[retry] for a in arrays), self.limits, rho=self.rho, options=slow,
                                       pieces=self.pieces, init=unpack_x(start, self.pieces, self.options))
-            x2, H2, cost2, _, g2, _, _ = polish(pack_x(res.q, res.T, self.options), retry)
+            x2, H2, _, _, g2, _, _ = polish(pack_x(res.q, res.T, self.options), retry)
             better = np.isfinite(g2) & ~(g2 >= gnorm[retry])
             xs[retry[better]], H[retry[better]], gnorm[retry[better]] = x2[better], H2[better], g2[better]
         as_t = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
