@@ -71,6 +71,7 @@ record_experts:
     weight_tilt: 10000.0
     weight_tie: 0.0
     cube_margin: 0.01
+    limit_margin: 0.01
     smoothing_cube: 0.01
     smoothing_dyn: 0.01
     limit_samples: 10

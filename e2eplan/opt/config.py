@@ -62,6 +62,13 @@ class SolverOptions:
     between-points samples; the dense check always uses the true cubes). A stationary point
     leaves a penalised sample up to about the smoothing width outside its (shrunk) cube; a
     margin of that width keeps it inside the true one."""
+    limit_margin: float = 1.0e-2
+    """Relative margin by which the dynamic limits are tightened in the penalty
+    (:func:`penalty_limits`; the dense check always uses the true limits). The limits are
+    penalised at K samples per piece only, and between two samples the speed or thrust of a
+    time-optimal (large ρ) solution peaks above its sampled values: at K = 10 by up to 1.5 %
+    of the limit on the benchmark corridors (ρ = 1000). A 1 % margin brings the worst dense
+    excess to 0.6 % at no cost in time (doubling K would do the same at 1.5–2× the time)."""
     smoothing_cube: float = 1.0e-2
     """Width μ of the smoothed L1 penalty of the cube violations, m."""
     smoothing_dyn: float = 1.0e-2
@@ -96,3 +103,14 @@ class SolverOptions:
     newton_damping: float = 1.0e-6
     """Smallest eigenvalue kept by the torch solver's modified Newton step (relative to the
     largest)."""
+
+
+def penalty_limits(limits: Limits, options: SolverOptions) -> Limits:
+    """The limits the penalty uses: ``limits`` tightened by ``options.limit_margin`` (m):
+    v_max, a_max, thrust_max and tilt_max_deg times (1 − m), thrust_min times (1 + m). The one
+    place of this rule (numpy, torch and the kernels' parameters all take it from here)."""
+    m = float(options.limit_margin)
+    return Limits(v_max=limits.v_max * (1.0 - m), a_max=limits.a_max * (1.0 - m),
+                  thrust_min=limits.thrust_min * (1.0 + m),
+                  thrust_max=limits.thrust_max * (1.0 - m),
+                  tilt_max_deg=limits.tilt_max_deg * (1.0 - m))

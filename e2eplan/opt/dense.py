@@ -1,10 +1,15 @@
-"""The dense check after a solve: the largest violation of the cubes and limits, numba.
+"""The dense check after a solve: the largest violation of the cubes and limits.
 
 ``check_samples`` + 1 samples per piece (ends included). A sample between constraint points
 k and k+1 must lie in either of their cubes (the union; the penalty asks more, see
 :func:`e2eplan.opt.penalties.between_owner`); before the first point, in cube 0 (skipped when
-the start is outside it); the limits use the exact norms. The numpy reference is
-:func:`e2eplan.opt.objective.dense_violations`, held equal by a test.
+the start is outside it); the limits are the true ones (no limit_margin) with exact norms.
+
+One vectorised body, :func:`dense_terms` (numpy or torch through an
+:class:`~e2eplan.opt.penalties.Ops`, batched; the numpy reference
+:func:`e2eplan.opt.objective.dense_violations` and the torch check of the layer,
+:func:`e2eplan.opt.objective_torch.dense_violation`, both call it), and its jitable twin
+:func:`dense_violation` for the kernels, held equal by a test.
 """
 
 from __future__ import annotations
@@ -15,8 +20,54 @@ import numpy as np
 from numba import njit, prange
 
 from e2eplan.opt.lbfgs import finite
+from e2eplan.traj.flatness import GRAVITY
 from e2eplan.traj._jit import jitable
 from e2eplan.traj.poly import derivs_at
+
+
+def dense_grid(n_pieces: int, samples: int, lam: int):
+    """The cube rule of the dense samples s = j/samples (j = 0..samples) of each piece, as
+    numpy arrays (N, S): (k_hi, k_lo cube indices, between 0/1: the sample may use k_lo too,
+    before_first 0/1: it lies before the first constraint point)."""
+    s = np.arange(samples + 1) / samples
+    u = np.arange(n_pieces)[:, None] * lam + s[None, :] * lam  # point k at u = k + 1
+    k_hi = np.clip(np.ceil(u - 1e-9).astype(np.int64) - 1, 0, n_pieces * lam - 1)
+    before = u - 1.0 < -1e-9
+    between = (np.abs(u - np.round(u)) > 1e-9) & (k_hi >= 1) & ~before
+    return k_hi, np.maximum(k_hi - 1, 0), between.astype(float), before.astype(float)
+
+
+def limit_violations(vel, acc, limits, ops) -> dict:
+    """vel, acc (..., 3) → violations (...,) by kind, exact norms: ``speed``, ``acc``,
+    ``thrust_max``, ``thrust_min``, ``tilt`` (≤ 0 when satisfied; m/s or m/s²; the tilt's is
+    cos θ_max ‖f‖ − f_z, f = a + g e_z)."""
+    f = ops.stack([acc[..., 0], acc[..., 1], acc[..., 2] + GRAVITY], -1)
+    fn = ops.sqrt((f * f).sum(-1))
+    return {
+        "speed": ops.sqrt((vel * vel).sum(-1)) - limits.v_max,
+        "acc": ops.sqrt((acc * acc).sum(-1)) - limits.a_max,
+        "thrust_max": fn - limits.thrust_max,
+        "thrust_min": limits.thrust_min - fn,
+        "tilt": math.cos(math.radians(limits.tilt_max_deg)) * fn - f[..., 2],
+    }
+
+
+def dense_terms(pos, vel, acc, head_p, centers, half, limits, lam: int, ops) -> dict:
+    """pos, vel, acc (B, N, S, 3) at the dense samples s = j/(S − 1); head_p (B, 3); centers,
+    half (B, M, 3) the true cubes; limits the true limits → the largest violation by kind (B,)
+    (≥ 0): ``cube``, ``speed``, ``acc``, ``thrust_max``, ``thrust_min``, ``tilt``."""
+    B, N, S, _ = pos.shape
+    k_hi, k_lo, between, before = (ops.const(a, pos) for a in dense_grid(N, S - 1, lam))
+
+    def cube_v(k):
+        return ops.amax(abs(pos - centers[:, k]) - half[:, k], -1)
+
+    v_hi, v_lo = cube_v(k_hi), cube_v(k_lo)
+    vc = ops.where(between > 0, ops.where(v_lo < v_hi, v_lo, v_hi), v_hi)
+    inside = (abs(head_p - centers[:, 0]) - half[:, 0] <= 0.0).all(-1)
+    vc = ops.where((before > 0) & ~inside[:, None, None], 0.0 * vc, vc)
+    kinds = {"cube": vc, **limit_violations(vel, acc, limits, ops)}
+    return {k: ops.relu(ops.amax(v.reshape(B, -1), 1)) for k, v in kinds.items()}
 
 
 @jitable

@@ -45,6 +45,13 @@ class KernelParams(NamedTuple):
     thrust_min: float
     thrust_max: float
     cos_tilt: float
+    """The true limits (the dense check's)."""
+    pen_v_max: float
+    pen_a_max: float
+    pen_thrust_min: float
+    pen_thrust_max: float
+    pen_cos_tilt: float
+    """The limits of the penalty (tightened by limit_margin, config.penalty_limits)."""
     g: float
     w_cube: float
     w_between: float
@@ -86,11 +93,11 @@ def _within_limits(st, prm) -> bool:
     aa = st[2, 0] * st[2, 0] + st[2, 1] * st[2, 1] + st[2, 2] * st[2, 2] + NORM_EPS
     fz = st[2, 2] + prm.g
     ff = st[2, 0] * st[2, 0] + st[2, 1] * st[2, 1] + fz * fz + NORM_EPS
-    if vv >= prm.v_max * prm.v_max or aa >= prm.a_max * prm.a_max:
+    if vv >= prm.pen_v_max * prm.pen_v_max or aa >= prm.pen_a_max * prm.pen_a_max:
         return False
-    if ff >= prm.thrust_max * prm.thrust_max or ff <= prm.thrust_min * prm.thrust_min:
+    if ff >= prm.pen_thrust_max * prm.pen_thrust_max or ff <= prm.pen_thrust_min * prm.pen_thrust_min:
         return False
-    return prm.cos_tilt * math.sqrt(ff) < fz
+    return prm.pen_cos_tilt * math.sqrt(ff) < fz
 
 
 @jitable
@@ -141,11 +148,13 @@ def penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, w
                     wp[1] += w * gy
                     wp[2] += w * gz
             if not _within_limits(st, prm):
-                pv, vx, vy, vz = norm_limit_s(st[1, 0], st[1, 1], st[1, 2], prm.v_max, prm.mu_dyn)
-                pa, ax, ay, az = norm_limit_s(st[2, 0], st[2, 1], st[2, 2], prm.a_max, prm.mu_dyn)
-                pf, fx, fy, fz = thrust_s(st[2, 0], st[2, 1], st[2, 2], prm.g, prm.thrust_min,
-                                          prm.thrust_max, prm.mu_dyn)
-                pt, tx, ty, tz = tilt_s(st[2, 0], st[2, 1], st[2, 2], prm.g, prm.cos_tilt,
+                pv, vx, vy, vz = norm_limit_s(st[1, 0], st[1, 1], st[1, 2], prm.pen_v_max,
+                                              prm.mu_dyn)
+                pa, ax, ay, az = norm_limit_s(st[2, 0], st[2, 1], st[2, 2], prm.pen_a_max,
+                                              prm.mu_dyn)
+                pf, fx, fy, fz = thrust_s(st[2, 0], st[2, 1], st[2, 2], prm.g, prm.pen_thrust_min,
+                                          prm.pen_thrust_max, prm.mu_dyn)
+                pt, tx, ty, tz = tilt_s(st[2, 0], st[2, 1], st[2, 2], prm.g, prm.pen_cos_tilt,
                                         prm.mu_dyn)
                 cost += prm.w_speed * pv + prm.w_acc * pa + prm.w_thrust * pf + prm.w_tilt * pt
                 wv[0] = prm.w_speed * vx

@@ -29,6 +29,7 @@ import torch
 
 from e2eplan.opt.config import Limits, SolverOptions
 from e2eplan.opt import objective_torch
+from e2eplan.opt.newton_torch import gradient, hessian
 from e2eplan.opt.objective_torch import cost_terms, durations, expand_half, split_x
 from e2eplan.traj import minco_torch
 
@@ -80,8 +81,8 @@ def kkt_output(
     B, D = x_star.shape
     dh, dt, dc, ds = (a.detach() for a in (head, tail, centers, half))
 
-    def F_single(x, h, t, c, s):
-        return _smooth_part(x[None], h[None], t[None], c[None], s[None], limits, rho, options)[0]
+    def F(x, h, t, c, s):
+        return _smooth_part(x, h, t, c, s, limits, rho, options)
 
     def a_single(x, h, t, c, s):
         return face_values(x[None], h[None], t[None], c[None], s[None], lam, options)[0]
@@ -91,7 +92,7 @@ def kkt_output(
     active = a_val > active_tol
     M = active.to(x_star.dtype)
     A = torch.func.vmap(torch.func.jacrev(a_single))(x_star, dh, dt, dc, ds)  # (B, F, D)
-    gF = torch.func.vmap(torch.func.grad(F_single))(x_star, dh, dt, dc, ds)  # (B, D)
+    _, gF = gradient(F, x_star, (dh, dt, dc, ds))  # (B, D)
     Am = A * M[..., None]
     nF = A.shape[1]
     eyeF = torch.eye(nF, dtype=x_star.dtype, device=x_star.device)
@@ -99,11 +100,10 @@ def kkt_output(
     multipliers = -torch.linalg.solve(G, (Am @ gF[..., None])[..., 0]) * M
     multipliers = multipliers.clamp_min(0.0)
 
-    def L_single(x, h, t, c, s, mult):
-        return F_single(x, h, t, c, s) + (mult * a_single(x, h, t, c, s)).sum()
+    def lagrangian(x, h, t, c, s, mult):
+        return F(x, h, t, c, s) + (mult * face_values(x, h, t, c, s, lam, options)).sum(-1)
 
-    H_L = torch.func.vmap(torch.func.jacrev(torch.func.grad(L_single)))(x_star, dh, dt, dc, ds, multipliers)
-    H_L = 0.5 * (H_L + H_L.transpose(-1, -2))
+    H_L = hessian(lagrangian, x_star, (dh, dt, dc, ds, multipliers))
     scale = H_L.diagonal(dim1=-2, dim2=-1).abs().amax(-1).clamp_min(1.0)
     eyeD = torch.eye(D, dtype=x_star.dtype, device=x_star.device)
     top = torch.cat([H_L + (damping * scale)[:, None, None] * eyeD, Am.transpose(-1, -2)], dim=2)
@@ -111,11 +111,8 @@ def kkt_output(
     K = torch.cat([top, bottom], dim=1)  # (B, D + F, D + F)
 
     # residual, differentiable in φ = (head, tail, centers, half)
-    with torch.enable_grad():
-        xr = x_star.clone().requires_grad_(True)
-        Fv = _smooth_part(xr, head, tail, centers, half, limits, rho, options)
-        (gF_live,) = torch.autograd.grad(Fv.sum(), xr, create_graph=True)
-        a_live = face_values(x_star, head, tail, centers, half, lam, options)
+    _, gF_live = gradient(F, x_star, (head, tail, centers, half))
+    a_live = face_values(x_star, head, tail, centers, half, lam, options)
     r = torch.cat([gF_live + (Am.transpose(-1, -2) @ multipliers[..., None])[..., 0], M * a_live + (1.0 - M) * multipliers], dim=1)
     sol, info = torch.linalg.solve_ex(K, r[..., None])
     ok = (info == 0) & torch.isfinite(sol).flatten(1).all(1)

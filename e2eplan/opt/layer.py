@@ -8,8 +8,9 @@
 2. **Polish** with damped Newton steps in float64 to a small gradient, so that the
    stationarity the implicit derivative relies on holds: on the CPU the compiled Newton of
    :mod:`e2eplan.opt.newton` (Hessian by central differences of the analytic gradient, all
-   problems in parallel); on a GPU :func:`e2eplan.opt.implicit.newton_polish` (autograd
-   Hessian), so the tensors stay on the device.
+   problems in parallel); on a GPU the torch Newton loop
+   (:func:`e2eplan.opt.newton_torch.newton`, autograd Hessian), so the tensors stay on the
+   device (the solve too: :func:`e2eplan.opt.solver_torch.solve_torch`, no numpy round trip).
 3. **Backward** (``backward="implicit"``, default): return x* − stopgrad(H + εI)⁻¹∇ₓJ(x*, φ),
    whose value is x* and whose gradient is −(H + εI)⁻¹∇²ₓφJ (:mod:`e2eplan.opt.implicit`),
    φ = (centers, half, head, tail). Never by unrolling. Samples that did not converge get a zero
@@ -41,9 +42,10 @@ from torch import nn
 
 from e2eplan.opt.config import DEFAULT_RHO, Limits, SolverOptions
 from e2eplan.opt.errors import PlanInputError
-from e2eplan.opt.implicit import implicit_output, newton_polish, pd_shift
-from e2eplan.opt.objective_torch import cost_terms, cost_x, durations, split_x
-from e2eplan.opt.problem import pack_x, validate_options, warm_start
+from e2eplan.opt.implicit import implicit_output
+from e2eplan.opt.newton_torch import newton
+from e2eplan.opt.objective_torch import cost_terms, cost_x, dense_violation, durations, split_x
+from e2eplan.opt.problem import pack_x, validate_options
 from e2eplan.traj import minco_torch
 
 
@@ -76,7 +78,8 @@ class LayerInfo:
     energy: torch.Tensor
     """(B,) ∫‖jerk‖² dt of the returned trajectory."""
     max_violation: torch.Tensor
-    """(B,) largest cube/limit violation found by the solver's dense check (m, m/s, m/s²)."""
+    """(B,) largest cube/limit violation of the returned trajectory, by the dense check
+    (m, m/s, m/s²; :func:`e2eplan.opt.objective_torch.dense_violation`)."""
     grad_norm: torch.Tensor
     """(B,) ‖∇ₓJ‖∞ after the polish."""
     status: torch.Tensor
@@ -111,7 +114,8 @@ class CubeTrajectoryLayer(nn.Module):
     pieces N, lam λ: Nλ cubes per sample. limits, rho, options: the objective (as
     :func:`e2eplan.opt.plan_in_cubes`); ``tie_weight`` overrides ``options.weight_tie`` (the weak
     tie of waypoints to cube centres, which keeps the Hessian well posed). ``solver``: "numba",
-    "torch" or "auto" (numba on CPU inputs, torch on GPU inputs). The polish runs up to
+    "torch" or "auto" (numba on CPU inputs, torch on GPU inputs); it picks both the solve and
+    the polish, and "torch" never leaves the inputs' device (no numpy). The polish runs up to
     ``polish_steps`` Newton steps, stopping once ‖∇J‖∞ ≤ ``polish_target``; a sample counts as
     converged when ‖∇J‖∞ ≤ ``polish_tol``·max(1, |J|) afterwards. On the CPU, the samples that
     are not converged then get a second round: L-BFGS from the polished point to 1e-7 with
@@ -167,9 +171,13 @@ class CubeTrajectoryLayer(nn.Module):
     def extra_repr(self) -> str:
         return f"pieces={self.pieces}, lam={self.lam}, rho={self.rho}, backward={self.backward_mode.value}"
 
+    def _f(self, x, head, tail, centers, half):
+        """J (B,) at x (B, 4N−3): the batch objective of the Newton loop and the implicit step."""
+        return cost_x(x, head, tail, centers, half, self.limits, self.rho, self.options)
+
     def _objective(self, head, tail, centers, half):
-        lim, rho, opt = self.limits, self.rho, self.options
-        return lambda x: cost_x(x, head, tail, centers, half, lim, rho, opt)
+        """x ↦ J (B,) for fixed parameters (a closure of :meth:`_f`)."""
+        return lambda x: self._f(x, head, tail, centers, half)
 
     def _check(self, head, tail, centers, half) -> None:
         M = self.pieces * self.lam
@@ -193,18 +201,26 @@ class CubeTrajectoryLayer(nn.Module):
         x = torch.as_tensor(pack_x(q, T, self.options), dtype=torch.float64, device=device)
         return torch.where(torch.isfinite(x), x, torch.zeros_like(x))
 
-    def _solve(self, head, tail, centers, half) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Fast solve, no gradients → (x (B, 4N−3) float64, iterations, status, max_violation)."""
+    def _use_torch(self, centers: torch.Tensor) -> bool:
+        return self.solver == "torch" or (self.solver == "auto" and centers.device.type != "cpu")
+
+    def _solve(self, head, tail, centers, half) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Fast solve, no gradients → (x (B, 4N−3) float64, iterations, status), on the inputs'
+        device. The torch solver works on the tensors themselves (no numpy round trip)."""
+        if self._use_torch(centers):
+            from e2eplan.opt.solver_torch import solve_torch
+
+            with torch.no_grad():
+                sol = solve_torch(head.detach(), tail.detach(), centers.detach(), half.detach(),
+                                  self.limits, self.rho, self.options, self.pieces)
+            return sol.x, sol.iterations, sol.status
         from e2eplan.opt.planner import plan_in_cubes_batch
 
-        use_torch = self.solver == "torch" or (self.solver == "auto" and centers.device.type != "cpu")
-        res = plan_in_cubes_batch(
-            *(_np(a) for a in (head, tail, centers, half)), self.limits, rho=self.rho, options=self.options,
-            pieces=self.pieces, backend="torch" if use_torch else "numba", device=centers.device if use_torch else None,
-        )
+        res = plan_in_cubes_batch(*(_np(a) for a in (head, tail, centers, half)), self.limits,
+                                  rho=self.rho, options=self.options, pieces=self.pieces)
         dev = centers.device
         as_t = lambda a, dt: torch.as_tensor(np.asarray(a), dtype=dt, device=dev)  # noqa: E731
-        return self._to_x(res.q, res.T, dev), as_t(res.iterations, torch.int64), as_t(res.status, torch.int64), as_t(res.max_violation, torch.float64)
+        return self._to_x(res.q, res.T, dev), as_t(res.iterations, torch.int64), as_t(res.status, torch.int64)
 
     def _polish_numba(self, head, tail, centers, half, x):
         """The compiled Newton polish (CPU), with the retry round of the class docstring
@@ -235,55 +251,16 @@ class CubeTrajectoryLayer(nn.Module):
 
     def _warm_start(self, head, tail, centers) -> torch.Tensor:
         """The solver's warm start (cube centres, durations from distance / speed) as x (B, 4N−3)."""
-        q0, T0 = warm_start(_np(head), _np(tail), _np(centers), self.pieces, self.options)
-        return self._to_x(q0, T0, centers.device)
+        from e2eplan.opt.solver_torch import warm_start_x
+
+        return warm_start_x(head.detach(), tail.detach(), centers.detach(), self.pieces, self.options)
 
     def _unroll(self, params: tuple[torch.Tensor, ...], x0: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Damped Newton from x0 with the whole graph kept; → (x, ‖∇J‖∞ at the last iterate).
-
-        Each iteration's gradient and Hessian come from ``torch.func`` (vmap of grad and
-        hessian), which compose with autograd, so the returned x is differentiable in the
-        parameters through every iteration; the line-search step length is chosen without
-        gradient (it is piecewise constant in φ).
-        """
-        lim, rho, opt = self.limits, self.rho, self.options
-
-        def single(x, h, t, c, s):
-            return cost_x(x[None], h[None], t[None], c[None], s[None], lim, rho, opt)[0]
-
-        grad_fn = torch.func.vmap(torch.func.grad(single))
-        # reverse-over-reverse: vmap of forward-over-reverse (torch.func.hessian) gave NaN rows
-        # for some samples in torch 2.13 while the per-sample Hessian was finite
-        hess_fn = torch.func.vmap(torch.func.jacrev(torch.func.grad(single)))
-        batch = lambda x: cost_x(x, *params, lim, rho, opt)  # noqa: E731
-        x = x0.detach().clone()
-        eye = torch.eye(x.shape[1], dtype=x.dtype, device=x.device)
-        gnorm = torch.full((x.shape[0],), float("inf"), dtype=x.dtype, device=x.device)
-        for _ in range(self.unroll_iterations):
-            g = grad_fn(x, *params)
-            H = hess_fn(x, *params)
-            H = 0.5 * (H + H.transpose(-1, -2))
-            finite = torch.isfinite(H).flatten(1).all(1) & torch.isfinite(g).all(1)
-            H = torch.where(finite[:, None, None], H, eye.expand_as(H))
-            g = torch.where(finite[:, None], g, torch.zeros_like(g))
-            shift = pd_shift(H.detach(), self.damping)
-            step = torch.linalg.solve(H + shift[:, None, None] * eye, g)
-            with torch.no_grad():
-                J = batch(x)
-                dg = (g * step).sum(-1)
-                t = torch.ones_like(J)
-                accepted = torch.zeros_like(J, dtype=torch.bool)
-                for _ in range(20):
-                    Jt = batch(x - t[:, None] * step)
-                    better = ~accepted & torch.isfinite(Jt) & (Jt <= J - 1e-4 * t * dg + 1e-12 * J.abs().clamp_min(1.0))
-                    accepted |= better
-                    if bool(accepted.all()):
-                        break
-                    t = torch.where(accepted, t, 0.5 * t)
-                t = torch.where(accepted, t, torch.zeros_like(t))
-            x = x - t[:, None] * step
-            gnorm = g.detach().abs().amax(-1)
-        return x, gnorm
+        """The Newton loop from x0 with the whole graph kept (``keep_graph``); → (x, ‖∇J‖∞ at
+        the last iterate). x is differentiable in the parameters through every iteration."""
+        r = newton(self._f, x0, params, steps=self.unroll_iterations, grad_tol=0.0,
+                   damping=self.damping, keep_graph=True)
+        return r.x, r.grad_norm
 
     # ------------------------------------------------------------------ forward
 
@@ -303,25 +280,27 @@ class CubeTrajectoryLayer(nn.Module):
         ).all(0)
         clean = lambda a: torch.where(torch.isfinite(a), a, torch.zeros_like(a))  # noqa: E731
         h64, t64, c64, s64 = (clean(a) for a in (h64, t64, c64, s64))
-        x_solver, iterations, status, viol = self._solve(h64, t64, c64, s64)
-        detached = self._objective(h64.detach(), t64.detach(), c64.detach(), s64.detach())
-        live = self._objective(h64, t64, c64, s64)
+        x_solver, iterations, status = self._solve(h64, t64, c64, s64)
+        params = (h64, t64, c64, s64)
         needs_grad = torch.is_grad_enabled() and any(a.requires_grad for a in (head, tail, centers, half))
 
         unroll = self.backward_mode is Backward.UNROLL and needs_grad
         if unroll:
             x_out, gnorm = self._unroll((h64, t64, c64, s64), self._warm_start(h64, t64, c64))
             x_value = x_out.detach()
-        elif c64.device.type == "cpu":
+        elif not self._use_torch(c64):
             x_value, gnorm, H = self._polish_numba(h64, t64, c64, s64, x_solver)
-        else:
-            x_value, gnorm, H = newton_polish(
-                detached, x_solver, steps=self.polish_steps, damping=self.damping,
-                grad_tol=self.polish_target,
-            )
-        with torch.no_grad():  # J at the returned solution, once: for the convergence test and info
-            terms = cost_terms(*split_x(x_value, self.pieces), h64, t64, c64, s64, self.limits, self.rho, self.options)
+        else:  # the torch Newton loop, on the device
+            r = newton(self._f, x_solver, params, steps=self.polish_steps, damping=self.damping,
+                       grad_tol=self.polish_target, keep_best=True)
+            x_value, gnorm, H = r.x, r.grad_norm, r.hessian
+        with torch.no_grad():  # J and the dense check at the returned solution, once
+            q_v, tau_v = split_x(x_value, self.pieces)
+            terms = cost_terms(q_v, tau_v, h64, t64, c64, s64, self.limits, self.rho, self.options)
             cost = sum(terms.values())
+            T_v = durations(tau_v, self.options)
+            viol = dense_violation(minco_torch.coefficients(h64, t64, q_v, T_v), T_v, h64, c64,
+                                   s64, self.limits, self.options.check_samples)
         converged = finite_in & torch.isfinite(cost) & (gnorm <= self.polish_tol * cost.abs().clamp_min(1.0))
         if not needs_grad:
             x_out = x_value
@@ -333,7 +312,7 @@ class CubeTrajectoryLayer(nn.Module):
                 mask=converged, damping=self.damping,
             )
         elif not unroll:
-            x_out = implicit_output(live, x_value, H, damping=self.damping, mask=converged)
+            x_out = implicit_output(self._f, x_value, params, H, damping=self.damping, mask=converged)
         q, tau = split_x(x_out, self.pieces)
         T = durations(tau, self.options)
         info = LayerInfo(

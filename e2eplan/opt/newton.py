@@ -12,7 +12,8 @@ matrix the implicit derivative needs, DESIGN §8).
   O(ε|∇J|/h), both about 1e-8 relative for the corridor objective (tested against the torch
   Hessian by autograd).
 - **Positive-definite shift.** μ = damping·max|diag H|, multiplied by 100 until H + μI has a
-  Cholesky factor (:func:`shifted_cholesky`), as :func:`e2eplan.opt.implicit.pd_shift`.
+  Cholesky factor (:func:`shifted_cholesky`); the torch twin of the whole loop, the same rule,
+  is :mod:`e2eplan.opt.newton_torch`.
 - **Loop.** Step s = (H + μI)⁻¹∇J, backtracking on J with Armijo (c₁ = ``ARMIJO_C1``) and a
   rounding slack of 1e-12·|J|; stops once ‖∇J‖∞ ≤ grad_tol, when no step is accepted, or after
   ``steps`` steps. The iterate with the smallest ‖∇J‖∞ seen is returned (with its Hessian).

@@ -23,7 +23,6 @@ from e2eplan.opt import penalties
 from e2eplan.opt.config import Limits, SolverOptions
 from e2eplan.opt.penalties import NUMPY_OPS
 from e2eplan.traj import minco, poly, timemap
-from e2eplan.traj.flatness import GRAVITY
 
 
 def smoothed_l1(x: np.ndarray, mu: float) -> np.ndarray:
@@ -37,18 +36,11 @@ def durations(tau: np.ndarray, options: SolverOptions) -> np.ndarray:
 
 
 def limit_violations(vel: np.ndarray, acc: np.ndarray, limits: Limits) -> dict[str, np.ndarray]:
-    """vel, acc (..., 3) → violations (...,) by kind, exact norms: speed, acc, thrust_max,
-    thrust_min, tilt (≤ 0 when satisfied; m/s or m/s²)."""
-    f = np.array(acc, dtype=float, copy=True)
-    f[..., 2] += GRAVITY
-    fn = np.linalg.norm(f, axis=-1)
-    return {
-        "speed": np.linalg.norm(vel, axis=-1) - limits.v_max,
-        "acc": np.linalg.norm(acc, axis=-1) - limits.a_max,
-        "thrust_max": fn - limits.thrust_max,
-        "thrust_min": limits.thrust_min - fn,
-        "tilt": np.cos(np.radians(limits.tilt_max_deg)) * fn - f[..., 2],
-    }
+    """vel, acc (..., 3) → violations (...,) by kind (:func:`e2eplan.opt.dense.limit_violations`
+    in numpy): speed, acc, thrust_max, thrust_min, tilt (≤ 0 when satisfied)."""
+    from e2eplan.opt.dense import limit_violations as body
+
+    return body(np.asarray(vel, dtype=float), np.asarray(acc, dtype=float), limits, NUMPY_OPS)
 
 
 def constraint_points(coeffs: np.ndarray, T: np.ndarray, lam: int) -> np.ndarray:
@@ -86,35 +78,19 @@ def total_cost(q, tau, head, tail, centers, half, limits: Limits, rho: float,
 
 def dense_violations(coeffs, T, head, centers, half, limits: Limits,
                      samples: int) -> dict[str, float]:
-    """The dense check, by kind (largest violation, 0 when none): ``samples`` + 1 samples per
-    piece; a sample between constraint points k and k+1 must lie in one of their two cubes
-    (before the first point: in cube 0, skipped when the start is outside it); exact norms."""
+    """The dense check of one solution, by kind (largest violation, 0 when none):
+    ``samples`` + 1 samples per piece, the rule of :func:`e2eplan.opt.dense.dense_terms`."""
+    from e2eplan.opt.dense import dense_terms
+
     coeffs = np.asarray(coeffs, dtype=float)
     T = np.asarray(T, dtype=float)
     centers = np.asarray(centers, dtype=float)
     half = np.asarray(half, dtype=float)
     if half.ndim == 1:
         half = np.repeat(half[:, None], 3, axis=1)
-    n_pieces = T.shape[0]
-    M = centers.shape[0]
-    lam = M // n_pieces
+    lam = centers.shape[0] // T.shape[0]
     s = np.arange(samples + 1) / samples
-    pos = poly.sample_pieces(coeffs, T, s, 0)
-    vel = poly.sample_pieces(coeffs, T, s, 1)
-    acc = poly.sample_pieces(coeffs, T, s, 2)
-    u = np.arange(n_pieces)[:, None] * lam + s[None, :] * lam  # point k at u = k + 1
-
-    def cube_v(k):
-        return (np.abs(pos - centers[k]) - half[k]).max(-1)
-
-    k_hi = np.clip(np.ceil(u - 1e-9).astype(int) - 1, 0, M - 1)
-    vc = cube_v(k_hi)
-    between = (np.abs(u - np.round(u)) > 1e-9) & (k_hi >= 1) & (u - 1.0 >= -1e-9)
-    vc = np.where(between, np.minimum(vc, cube_v(np.maximum(k_hi - 1, 0))), vc)
-    head_in = (np.abs(np.asarray(head)[0] - centers[0]) - half[0]).max() <= 0.0
-    if not head_in:
-        vc = np.where(u - 1.0 < -1e-9, 0.0, vc)
-    out = {"cube": float(max(vc.max(), 0.0))}
-    for kind, v in limit_violations(vel, acc, limits).items():
-        out[kind] = float(max(v.max(), 0.0))
-    return out
+    pos, vel, acc = (poly.sample_pieces(coeffs, T, s, d)[None] for d in range(3))
+    out = dense_terms(pos, vel, acc, np.asarray(head, dtype=float)[None, 0], centers[None],
+                      half[None], limits, lam, NUMPY_OPS)
+    return {k: float(v[0]) for k, v in out.items()}

@@ -106,3 +106,24 @@ def cost_x(x: torch.Tensor, head, tail, centers, half, limits: Limits | None = N
     pieces = (x.shape[1] + 3) // 4
     q, tau = split_x(x, pieces)
     return total_cost(q, tau, head, tail, centers, half, limits, rho, options)
+
+
+def dense_violation(coeffs: torch.Tensor, T: torch.Tensor, head: torch.Tensor,
+                    centers: torch.Tensor, half: torch.Tensor, limits: Limits | None = None,
+                    samples: int = 32) -> torch.Tensor:
+    """The dense check in torch, on the inputs' device: coeffs (B, N, 6, 3), T (B, N), head
+    (B, 3, 3), centers (B, Nλ, 3), half (B, Nλ) or (B, Nλ, 3) → the largest violation (B,)
+    ≥ 0 of the cubes and the true limits (:func:`e2eplan.opt.dense.dense_terms`; inf where
+    not finite). No gradient."""
+    from e2eplan.opt.dense import dense_terms
+
+    limits = Limits() if limits is None else limits
+    with torch.no_grad():
+        s = torch.arange(samples + 1, dtype=T.dtype, device=T.device) / samples
+        pos, vel, acc = (minco_torch.sample_pieces(coeffs, T, s, d) for d in range(3))
+        lam = centers.shape[1] // T.shape[1]
+        terms = dense_terms(pos, vel, acc, head[:, 0], centers, expand_half(half), limits, lam,
+                            ops())
+        worst = torch.stack(list(terms.values()), 0).amax(0)
+        finite = torch.isfinite(coeffs).flatten(1).all(1) & torch.isfinite(T).all(1)
+        return torch.where(finite & torch.isfinite(worst), worst, torch.full_like(worst, float("inf")))

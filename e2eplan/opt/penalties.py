@@ -28,6 +28,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from e2eplan.opt.config import penalty_limits
 from e2eplan.opt.constants import NORM_EPS
 from e2eplan.traj._jit import jitable
 
@@ -35,18 +36,23 @@ from e2eplan.traj._jit import jitable
 @dataclass(frozen=True)
 class Ops:
     """Elementwise functions whose names differ between numpy and torch: ``sqrt``,
-    ``clip(x, lo, hi)``, ``relu`` = max(x, 0), ``stack(list, axis)``; ``const(a, like)``: the
-    numpy array a as an array of like's kind (dtype, device)."""
+    ``clip(x, lo, hi)``, ``relu`` = max(x, 0), ``stack(list, axis)``, ``where(cond, a, b)``,
+    ``amax(x, axis)``, ``cat(list, axis)``; ``const(a, like)``: the numpy array a as an array of like's kind
+    (dtype, device)."""
 
     sqrt: Callable[[Any], Any]
     clip: Callable[[Any, float, float], Any]
     relu: Callable[[Any], Any]
     stack: Callable[[list, int], Any]
     const: Callable[[Any, Any], Any]
+    where: Callable[[Any, Any, Any], Any]
+    amax: Callable[[Any, int], Any]
+    cat: Callable[[list, int], Any]
 
 
 NUMPY_OPS = Ops(sqrt=np.sqrt, clip=np.clip, relu=lambda x: np.maximum(x, 0.0), stack=np.stack,
-                const=lambda a, like: np.asarray(a))
+                const=lambda a, like: np.asarray(a), where=np.where,
+                amax=lambda x, axis: np.max(x, axis=axis), cat=np.concatenate)
 
 
 def torch_ops() -> Ops:
@@ -59,8 +65,15 @@ def torch_ops() -> Ops:
                                                           else like.dtype)
         return torch.as_tensor(a, dtype=dtype, device=like.device)
 
+    def where(cond, a, b):
+        like = a if torch.is_tensor(a) else b
+        as_t = lambda v: v if torch.is_tensor(v) else torch.as_tensor(  # noqa: E731
+            v, dtype=like.dtype, device=like.device)
+        return torch.where(cond, as_t(a), as_t(b))
+
     return Ops(sqrt=torch.sqrt, clip=torch.clamp, relu=torch.relu, stack=torch.stack,
-               const=const)
+               const=const, where=where, amax=lambda x, axis: torch.amax(x, dim=axis),
+               cat=torch.cat)
 
 
 # ---------------------------------------------------------------------------- vectorised
@@ -252,7 +265,8 @@ def corridor_penalties(pos, vel, acc, head_p, centers, half, limits, options, la
                        ops: Ops) -> dict:
     """The penalty terms of J, batched: pos, vel, acc (B, N, K, 3) at the penalty samples
     t = (j/K)·T_i (K = options.limit_samples); head_p (B, 3) the start; centers, half (B, M, 3)
-    the true cubes (shrunk by cube_margin here) → (B,) each: ``cube`` (the constraint points),
+    the true cubes (shrunk by cube_margin here); ``limits`` the true limits (tightened by
+    limit_margin here, :func:`~e2eplan.opt.config.penalty_limits`) → (B,) each: ``cube`` (the constraint points),
     ``between`` (the between-points samples), ``limits`` (all samples). numpy or torch."""
     B, N, K, _ = pos.shape
     point, this, prev, prev_start, k, kp = (ops.const(a, pos)
@@ -270,6 +284,7 @@ def corridor_penalties(pos, vel, acc, head_p, centers, half, limits, options, la
         out["between"] = 0.0 * out["cube"]
     weights = (options.weight_speed, options.weight_acc, options.weight_thrust,
                options.weight_tilt)
-    dyn, _, _ = limit_penalties(vel, acc, limits, weights, options.smoothing_dyn, ops)
+    dyn, _, _ = limit_penalties(vel, acc, penalty_limits(limits, options), weights,
+                                options.smoothing_dyn, ops)
     out["limits"] = dyn.sum((-1, -2))
     return out

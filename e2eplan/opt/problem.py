@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from e2eplan.opt.config import Limits, SolverOptions
+from e2eplan.opt.config import Limits, SolverOptions, penalty_limits
 from e2eplan.opt.constants import CONVERGED_STATUSES, NOT_FINITE, STATUS_NAMES  # noqa: F401
 from e2eplan.opt.errors import PlanInputError
 from e2eplan.traj import timemap
@@ -98,11 +98,15 @@ def pack_params(limits: Limits, options: SolverOptions, rho: float, lam: int):
     """Limits, options, ρ, λ → the kernels' :class:`~e2eplan.opt.kernels.KernelParams`."""
     from e2eplan.opt.kernels import KernelParams
 
+    pen = penalty_limits(limits, options)
     return KernelParams(
         rho=float(rho), duration_floor=float(options.duration_floor),
         v_max=float(limits.v_max), a_max=float(limits.a_max),
         thrust_min=float(limits.thrust_min), thrust_max=float(limits.thrust_max),
-        cos_tilt=math.cos(math.radians(limits.tilt_max_deg)), g=GRAVITY,
+        cos_tilt=math.cos(math.radians(limits.tilt_max_deg)),
+        pen_v_max=float(pen.v_max), pen_a_max=float(pen.a_max),
+        pen_thrust_min=float(pen.thrust_min), pen_thrust_max=float(pen.thrust_max),
+        pen_cos_tilt=math.cos(math.radians(pen.tilt_max_deg)), g=GRAVITY,
         w_cube=float(options.weight_cube), w_between=float(options.weight_between),
         w_speed=float(options.weight_speed),
         w_acc=float(options.weight_acc), w_thrust=float(options.weight_thrust),
@@ -138,6 +142,7 @@ def validate_options(limits: Limits, options: SolverOptions, rho: float,
              options.weight_acc, options.weight_thrust, options.weight_tilt,
              options.weight_tie) >= 0, "penalty weights must be >= 0"),
         (options.cube_margin >= 0, "cube_margin must be >= 0"),
+        (0 <= options.limit_margin < 1, "limit_margin must be in [0, 1)"),
     ]
     if lam is not None:
         checks.append((options.limit_samples % lam == 0,
@@ -206,18 +211,23 @@ def prepare_batch(head, tail, centers, half, pieces: int, options: SolverOptions
             np.ascontiguousarray(centers), np.ascontiguousarray(half), lam)
 
 
-def warm_start(head, tail, centers, pieces: int, options: SolverOptions):
+def warm_start(head, tail, centers, pieces: int, options: SolverOptions, ops=None):
     """(B, 3, 3), (B, 3, 3), (B, M, 3) → (q0 (B, N−1, 3), T0 (B, N)): waypoints at the centres
     of the last cube of each piece; T_i = length of the polyline head → centres → tail over
-    piece i, divided by init_speed (at least init_duration_min)."""
+    piece i, divided by init_speed (at least init_duration_min, that where not finite).
+    numpy, or torch with ``ops`` = the torch :class:`~e2eplan.opt.penalties.Ops` (on the
+    inputs' device); the kernels' twin is :func:`e2eplan.opt.kernels.warm_start_x`."""
+    from e2eplan.opt.penalties import NUMPY_OPS
+
+    ops = NUMPY_OPS if ops is None else ops
     B, M, _ = centers.shape
     lam = M // pieces
-    q0 = centers[:, lam - 1:M - 1:lam].copy()
-    nodes = np.concatenate([head[:, :1, :], centers[:, :-1], tail[:, :1, :]], axis=1)
-    seg = np.linalg.norm(np.diff(nodes, axis=1), axis=-1)  # (B, M)
-    length = seg.reshape(B, pieces, lam).sum(-1)
-    T0 = np.maximum(length / options.init_speed, options.init_duration_min)
-    return q0, np.where(np.isfinite(T0), T0, options.init_duration_min)
+    q0 = 1.0 * centers[:, lam - 1:M - 1:lam]
+    nodes = ops.cat([head[:, :1, :], centers[:, :-1], tail[:, :1, :]], 1)
+    d = nodes[:, 1:] - nodes[:, :-1]
+    length = ops.sqrt((d * d).sum(-1)).reshape(B, pieces, lam).sum(-1)
+    T0 = ops.clip(length / options.init_speed, options.init_duration_min, math.inf)
+    return q0, ops.where(abs(T0) < math.inf, T0, options.init_duration_min)
 
 
 def check_init(init, B: int, pieces: int, options: SolverOptions, single: bool = False):

@@ -2,7 +2,8 @@
 
 import torch
 
-from e2eplan.opt.implicit import batched_hessian, damped_solve, implicit_output, newton_polish
+from e2eplan.opt.implicit import implicit_output
+from e2eplan.opt.newton_torch import gradient, hessian, newton, shifted_solve
 
 import pytest
 
@@ -15,8 +16,8 @@ def _float64():
     torch.set_default_dtype(old)
 
 
-def _quadratic(A, phi):
-    return lambda x: 0.5 * torch.einsum("bi,bij,bj->b", x, A, x) - (phi * x).sum(-1) + 0.1 * (x**4).sum(-1)
+def _quadratic(x, A, phi):
+    return 0.5 * torch.einsum("bi,bij,bj->b", x, A, x) - (phi * x).sum(-1) + 0.1 * (x**4).sum(-1)
 
 
 def _spd(B, D, seed):
@@ -28,7 +29,10 @@ def _spd(B, D, seed):
 def test_hessian_matches_closed_form():
     A = _spd(3, 4, 0)
     x = torch.randn(3, 4)
-    J, g, H = batched_hessian(_quadratic(A, torch.zeros(3, 4)), x)
+    params = (A, torch.zeros(3, 4))
+    J, g = gradient(_quadratic, x, params)
+    H = hessian(_quadratic, x, params)
+    torch.testing.assert_close(J, _quadratic(x, *params))
     expected = A + torch.diag_embed(1.2 * x**2)
     torch.testing.assert_close(H, expected)
     torch.testing.assert_close(g, torch.einsum("bij,bj->bi", A, x) + 0.4 * x**3)
@@ -40,12 +44,13 @@ def test_implicit_gradient_matches_finite_differences_of_the_resolved_optimum():
     phi = torch.randn(B, D, requires_grad=True)
 
     def solve(p):
-        x, gn, H = newton_polish(_quadratic(A, p.detach()), torch.zeros(B, D), steps=50, damping=1e-12, grad_tol=1e-13)
-        assert float(gn.max()) < 1e-10
-        return x, H
+        r = newton(_quadratic, torch.zeros(B, D), (A, p.detach()), steps=50, damping=1e-12,
+                   grad_tol=1e-13, keep_best=True)
+        assert float(r.grad_norm.max()) < 1e-10 and (r.status == 0).all()
+        return r.x, r.hessian
 
     x_star, H = solve(phi)
-    out = implicit_output(_quadratic(A, phi), x_star, H, damping=0.0)
+    out = implicit_output(_quadratic, x_star, (A, phi), H, damping=0.0)
     torch.testing.assert_close(out, x_star)  # the value is exactly x*
     w = torch.randn(B, D)
     (grad,) = torch.autograd.grad((out * w).sum(), phi)
@@ -65,19 +70,56 @@ def test_mask_gives_zero_gradient_and_no_nan():
     A = _spd(B, D, 2)
     phi = torch.randn(B, D, requires_grad=True)
     x = torch.zeros(B, D)
-    _, _, H = batched_hessian(_quadratic(A, phi.detach()), x)
+    H = hessian(_quadratic, x, (A, phi.detach()))
     mask = torch.tensor([True, False, True])
-    out = implicit_output(_quadratic(A, phi), x, H, damping=1e-9, mask=mask)
+    out = implicit_output(_quadratic, x, (A, phi), H, damping=1e-9, mask=mask)
     (grad,) = torch.autograd.grad(out.sum(), phi)
     assert torch.all(grad[1] == 0)
     assert torch.all(grad[0] != 0)
     assert torch.isfinite(grad).all()
 
 
-def test_damped_solve_handles_indefinite_and_nan():
+def test_shifted_solve_handles_indefinite_and_nan():
     H = torch.stack([torch.diag(torch.tensor([1.0, -2.0])), torch.full((2, 2), float("nan")), torch.eye(2)])
     rhs = torch.ones(3, 2)
-    s, ok = damped_solve(H, rhs, 1e-6)
+    s, ok = shifted_solve(H, rhs, 1e-6)
     assert ok.tolist() == [True, False, True]
     assert torch.isfinite(s).all()
     torch.testing.assert_close(s[2], torch.ones(2) / (1 + 1e-6), rtol=1e-5, atol=1e-8)
+
+
+def test_unrolled_loop_is_differentiable_and_matches_the_implicit_gradient():
+    """keep_graph: the unrolled Newton iterates carry the parameters' gradient, which at
+    convergence equals the implicit one."""
+    B, D = 3, 4
+    A = _spd(B, D, 3)
+    phi = torch.randn(B, D, requires_grad=True)
+    r = newton(_quadratic, torch.zeros(B, D), (A, phi), steps=30, damping=1e-12, grad_tol=0.0,
+               keep_graph=True)
+    assert r.x.requires_grad and float(r.grad_norm.max()) < 1e-9
+    w = torch.randn(B, D)
+    (g_unroll,) = torch.autograd.grad((r.x * w).sum(), phi)
+    out = implicit_output(_quadratic, r.x.detach(), (A, phi), r.hessian, damping=0.0)
+    (g_implicit,) = torch.autograd.grad((out * w).sum(), phi)
+    torch.testing.assert_close(g_unroll, g_implicit, rtol=1e-6, atol=1e-9)
+
+
+def test_torch_and_numba_shift_rules_agree():
+    """One shift rule in two languages: the same μ for indefinite and definite matrices."""
+    import numpy as np
+
+    from e2eplan.opt import newton as newton_numba
+    from e2eplan.opt.newton_torch import shifted_cholesky
+
+    g = torch.Generator().manual_seed(5)
+    Q, _ = torch.linalg.qr(torch.randn(4, 5, 5, generator=g))
+    lows = torch.tensor([-3.0, -0.1, 0.5, 2.0])
+    H = Q @ torch.diag_embed(torch.stack([torch.linspace(float(lo), 10.0, 5) for lo in lows])) @ Q.transpose(-1, -2)
+    H = 0.5 * (H + H.transpose(-1, -2))
+    L, mu, ok = shifted_cholesky(H, 1e-6)
+    assert ok.all()
+    for b in range(4):
+        Ln = np.empty((5, 5))
+        mu_n = newton_numba.shifted_cholesky(H[b].numpy(), 1e-6, Ln)
+        assert float(mu[b]) == pytest.approx(mu_n, rel=1e-12)
+        np.testing.assert_allclose(L[b].numpy(), Ln, atol=1e-10)

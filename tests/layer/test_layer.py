@@ -185,3 +185,45 @@ def test_torch_solver_converges_like_numba_on_layer_problems():
     b = plan_in_cubes_batch(*args, options=tight, backend="torch")
     assert a.converged.all() and b.converged.all()
     np.testing.assert_allclose(b.cost, a.cost, rtol=1e-6)
+
+
+def test_torch_solver_path_never_leaves_the_tensors(monkeypatch):
+    """solver="torch" is the GPU path (here on the CPU): no numpy round trip anywhere in the
+    forward and backward, and it reaches the numba path's optimum and gradient."""
+    head, centers, half = bent_corridor(3, seed=2)
+    w = torch.randn(3, 3, 3, generator=torch.Generator().manual_seed(0))
+
+    def run(solver):
+        c = centers.clone().requires_grad_(True)
+        q, T, info = CubeTrajectoryLayer(solver=solver, retry_iterations=0)(head, None, c, half)
+        (g,) = torch.autograd.grad((q * w).sum() + T.sum(), c)
+        return q.detach(), info, g
+
+    q_n, info_n, g_n = run("numba")
+
+    def no_numpy(*_a, **_k):
+        raise AssertionError("the torch path called Tensor.numpy()")
+
+    monkeypatch.setattr(torch.Tensor, "numpy", no_numpy)
+    q_t, info_t, g_t = run("torch")
+    monkeypatch.undo()
+    both = info_n.converged & info_t.converged
+    assert both.sum() >= 2
+    torch.testing.assert_close(q_t[both], q_n[both], atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(g_t[both], g_n[both], atol=1e-4, rtol=1e-3)
+    torch.testing.assert_close(info_t.max_violation[both], info_n.max_violation[both], atol=1e-5, rtol=1e-4)
+
+
+def test_max_violation_is_the_dense_check_of_the_returned_trajectory():
+    from e2eplan.opt import objective
+    from e2eplan.traj import minco
+
+    head, centers, half = bent_corridor(3, seed=4, half=0.35)
+    layer = CubeTrajectoryLayer(retry_iterations=0)
+    q, T, info = layer(head, None, centers, half)
+    tail = _tail_of(centers)
+    for b in range(3):
+        coeffs = minco.coefficients(head[b].numpy(), tail[b].numpy(), q[b].numpy(), T[b].numpy())
+        d = objective.dense_violations(coeffs, T[b].numpy(), head[b].numpy(), centers[b].numpy(),
+                                       half[b].numpy(), layer.limits, layer.options.check_samples)
+        assert float(info.max_violation[b]) == pytest.approx(max(d.values()), abs=1e-9)

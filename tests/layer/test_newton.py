@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings, strategies as st
 
 from e2eplan.opt import newton
-from e2eplan.opt.implicit import batched_hessian, newton_polish
+from e2eplan.opt.newton_torch import hessian, newton as newton_torch
 from e2eplan.opt.layer import CubeTrajectoryLayer, default_layer_options
 from e2eplan.opt.planner import polish_batch
 from layer_cases import bent_corridor
@@ -32,15 +32,18 @@ def test_fd_hessian_matches_autograd_and_the_polish_reaches_stationarity(stiff):
     x, H, cost, energy, gnorm, taken, status = polish_batch(
         x0.numpy(), *(a.numpy() for a in args), layer.limits, rho=layer.rho, options=layer.options,
         pieces=4, steps=30, grad_tol=1e-10, damping=1e-9)
-    J, g, H_ad = batched_hessian(layer._objective(*args), torch.as_tensor(x))
+    from e2eplan.opt.newton_torch import gradient
+
+    J, g = gradient(layer._f, torch.as_tensor(x), args)
+    H_ad = hessian(layer._f, torch.as_tensor(x), args)
     rel = (torch.as_tensor(H) - H_ad).abs().amax((1, 2)) / H_ad.abs().amax((1, 2))
     assert float(rel.max()) < 1e-5  # central differences of the analytic gradient
     np.testing.assert_allclose(cost, J.numpy(), rtol=1e-10)  # the numba and torch objectives agree
     assert np.all(gnorm <= 1e-6 * np.maximum(1.0, np.abs(cost)))
     np.testing.assert_allclose(g.abs().amax(-1).numpy(), gnorm, rtol=1e-6, atol=1e-7)  # rounding of two codes
     # the torch (autograd-Hessian) polish from the same start ends at the same point
-    xt, _, _ = newton_polish(layer._objective(*args), x0, steps=30, damping=1e-9, grad_tol=1e-10)
-    np.testing.assert_allclose(x, xt.numpy(), atol=1e-6)
+    rt = newton_torch(layer._f, x0, args, steps=30, damping=1e-9, grad_tol=1e-10, keep_best=True)
+    np.testing.assert_allclose(x, rt.x.numpy(), atol=1e-6)
 
 
 def test_polish_flags_non_finite_input_and_never_returns_nan():

@@ -123,3 +123,31 @@ def test_cost_terms_sum_to_total_and_batch_independent():
     for b, p in enumerate(probs):
         assert total[b].item() == pytest.approx(numpy_eval(*p), rel=1e-10)
     assert torch.allclose(objective_torch.join_x(q, tau), X)
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 1000), boxes=st.booleans())
+def test_dense_check_numpy_torch_and_numba_agree(seed, boxes):
+    """One dense rule, three callers: the numpy reference, the torch check of the layer and
+    the kernels' twin, on perturbed (violating) trajectories."""
+    from e2eplan.opt import dense
+    from e2eplan.traj import minco
+
+    x, head, tail, centers, half = perturbed_problem(seed, boxes)
+    T = objective.durations(x[9:], OPTS)
+    coeffs = minco.coefficients(head, tail, x[:9].reshape(3, 3), T)
+    ref = objective.dense_violations(coeffs, T, head, centers, half, Limits(), 16)
+    assert max(ref.values()) > 0.0  # something is violated, so the test can fail
+    got = objective_torch.dense_violation(
+        torch.tensor(coeffs[None]), torch.tensor(T[None]),
+        *torch_args(head, tail, centers, half)[0:1], *torch_args(head, tail, centers, half)[2:],
+        Limits(), 16)
+    assert got.item() == pytest.approx(max(ref.values()), rel=1e-12, abs=1e-12)
+    hb, tb, cb, hfb, lam = planner.prepare_batch(head[None], tail[None], centers[None],
+                                                 half[None], 4)
+    kernels.ensure_fresh_cache()
+    viol = np.empty(1)
+    dense.dense_check_batch(4, np.ascontiguousarray(coeffs.reshape(1, -1, 3)), T[None], hb, cb,
+                            hfb, planner.pack_params(Limits(), OPTS.__class__(check_samples=16),
+                                                     RHO, lam), viol)
+    assert viol[0] == pytest.approx(max(ref.values()), rel=1e-12, abs=1e-12)

@@ -189,3 +189,19 @@ def test_wrong_init_strings_and_single_shapes_raise_plan_input_errors():
         plan_in_cubes(head, tail, centers[:, :2], half)
     with pytest.raises(PlanInputError, match="multiple of lam"):
         plan_in_cubes(head, tail, centers, half, options=SolverOptions(limit_samples=12))
+
+
+@pytest.mark.parametrize("seed", [3, 11])
+def test_time_optimal_solution_stays_within_one_percent_of_the_limits(seed):
+    """At ρ = 1000 the speed sits on its limit; sampled only K times per piece it peaks above
+    it in between. The penalty's limit_margin keeps the dense excess under 1 %; without it
+    the same problems exceed the true limit."""
+    head, tail, centers, half, _, _ = feasible_corridor(seed)
+    excess = {}
+    for margin in (0.0, SolverOptions().limit_margin):
+        r = plan_in_cubes(head, tail, centers, half, rho=1000.0,
+                          options=SolverOptions(limit_margin=margin))
+        vel = objective.poly.sample_pieces(r.coeffs, r.T, np.linspace(0, 1, 65), 1)
+        excess[margin] = np.linalg.norm(vel, axis=-1).max() / Limits().v_max - 1.0
+    assert excess[0.0] > 0.0
+    assert excess[SolverOptions().limit_margin] <= 0.01
