@@ -2,7 +2,7 @@
 
 Prints, first, the dense feasibility beside the single-solve time for N = 4 and 5 pieces,
 ρ = 10 and 1000, for the current objective and for the old one (between-points weight 0, the
-constraint points only; "old" in the table): each solution sampled ``--dense`` (64) times per
+constraint points only, and the true limits in the penalty, limit_margin 0; "old" in the table): each solution sampled ``--dense`` (64) times per
 piece against the cubes of the constraint points around each sample (the union of the two
 cubes, as the dense check) — the shares of problems whose worst cube excess is ≤ 1 cm and ≤ 2 cm,
 the worst excess, and the largest relative excess of a dynamic limit (speed, acceleration,
@@ -75,22 +75,28 @@ def dense_table(args, over) -> None:
 
     limits = Limits()
     variants = [("current", SolverOptions(**over))]
-    if "weight_between" in {f.name for f in dataclasses.fields(SolverOptions)}:
-        variants.append(("old", SolverOptions(**over, weight_between=0.0)))
+    names = {f.name for f in dataclasses.fields(SolverOptions)}
+    if "weight_between" in names:  # the objective before optimizer II: points only, true limits
+        old = {"weight_between": 0.0, **({"limit_margin": 0.0} if "limit_margin" in names else {})}
+        variants.append(("old", SolverOptions(**{**over, **old})))
     print(f"dense feasibility, {args.dense} samples per piece, {args.problems} corridors each, "
           f"one core; single-solve time in ms")
     print(f"{'N':>2} {'rho':>5} {'objective':>9} | {'<=1cm':>6} {'<=2cm':>6} {'worst cm':>8} "
-          f"{'lim<=1%':>7} {'worst lim%':>10} | {'median ms':>9} {'p90 ms':>7} {'conv':>5} "
+          f"{'lim<=1%':>7} {'worst lim%':>10} | {'median ms':>9} {'/ old':>6} {'p90 ms':>7} {'conv':>5} "
           f"{'cost':>8}")
     numba.set_num_threads(1)
     for n_pieces in (4, 5):
         rng = np.random.default_rng(1)
         probs = [feasible_corridor(rng, n_pieces, 5)[:4] for _ in range(args.problems)]
         for rho in (10.0, 1000.0):
-            for name, opts in variants:
+            # the variants alternate problem by problem, so that a change of the machine's load
+            # during the run hits every variant alike (their time ratio is the figure to quote)
+            rows = {name: ([], [], [], [], []) for name, _ in variants}
+            for _, opts in variants:
                 plan_in_cubes(*probs[0], rho=rho, options=opts, pieces=n_pieces)
-                cube, lim, times, conv, costs = [], [], [], [], []
-                for p in probs:
+            for p in probs:
+                for name, opts in variants:
+                    cube, lim, times, conv, costs = rows[name]
                     t0 = time.perf_counter()
                     r = plan_in_cubes(*p, rho=rho, options=opts, pieces=n_pieces)
                     times.append(time.perf_counter() - t0)
@@ -99,11 +105,17 @@ def dense_table(args, over) -> None:
                     c, rel = dense_excess(r.coeffs, r.T, p[0], p[2], p[3], limits, args.dense)
                     cube.append(c)
                     lim.append(rel)
-                cube, lim, times = np.array(cube), np.array(lim), np.array(times) * 1e3
+            medians = {}
+            for name, _ in variants:
+                cube, lim, times, conv, costs = (np.array(a) for a in rows[name])
+                times = times * 1e3
+                medians[name] = np.median(times)
+                ratio = (f" {medians[name] / medians['old']:5.2f}x" if name != "old" and "old" in rows
+                         else "      ")
                 print(f"{n_pieces:>2} {rho:>5.0f} {name:>9} | {np.mean(cube <= 0.01):6.3f} "
                       f"{np.mean(cube <= 0.02):6.3f} {100 * cube.max():8.2f} "
                       f"{np.mean(lim <= 0.01):7.3f} {100 * lim.max():10.2f} | "
-                      f"{np.median(times):9.3f} {np.percentile(times, 90):7.3f} "
+                      f"{np.median(times):9.3f}{ratio} {np.percentile(times, 90):7.3f} "
                       f"{np.mean(conv):5.3f} {np.median(costs):8.1f}", flush=True)
 
 

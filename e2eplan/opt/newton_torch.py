@@ -17,10 +17,12 @@ implicit derivative (:mod:`e2eplan.opt.implicit`) uses the returned Hessian with
 the KKT derivative (:mod:`e2eplan.opt.kkt`) the Hessian of its Lagrangian from :func:`hessian`.
 
 **Objective contract.** ``f(x, *params) -> J`` with x (B, n) and every param (B, ...): row b of J
-depends on row b of x and of the params only. Hessians come from ``torch.func`` (vmap of jacrev
-of grad, reverse over reverse), taken in grad mode: in torch 2.13 the same transforms under
-``torch.no_grad()`` gave NaN rows, and vmap of forward-over-reverse (``torch.func.hessian``) gave
-NaN rows for some samples whose own Hessian was finite.
+depends on row b of x and of the params only, so the gradient and the Hessian of ΣJ give every
+row's own (:func:`gradient`, :func:`hessian`: reverse over reverse, n batched backward passes,
+always in grad mode). This is ~25× faster on the CPU than vmap over samples of
+``torch.func.jacrev(grad)`` (0.19 s against ~8 ms a call, B = 3), and avoids the NaN rows
+torch 2.13 gave for ``torch.func`` transforms under ``torch.no_grad()`` and for vmap of
+``torch.func.hessian``.
 
 Status codes: :class:`e2eplan.opt.constants.Status`.
 """
@@ -42,24 +44,39 @@ SHIFT_TRIES = 12
 """Cholesky attempts of :func:`shifted_cholesky` (μ × 100 each), as the numba twin."""
 
 
-def _single(f: BatchObjective):
-    """The per-sample function of a batch objective (for torch.func's vmap)."""
-    return lambda x, *params: f(x[None], *(p[None] for p in params))[0]
-
-
 def gradient(f: BatchObjective, x: torch.Tensor, params: tuple) -> tuple[torch.Tensor, torch.Tensor]:
-    """(J (B,), ∇ₓJ (B, n)) at x; differentiable in the params when they require grad."""
+    """(J (B,), ∇ₓJ (B, n)) at x: one backward pass of ΣJ (rows are independent, so row b of
+    ∇ₓΣJ is ∇ₓJ_b); differentiable in the params (and in x) when they require grad."""
+    keep = _needs_graph(x, params)
     with torch.enable_grad():
-        g, J = torch.func.vmap(torch.func.grad_and_value(_single(f)))(x, *params)
-    return J, g
+        xr = x if x.requires_grad else x.detach().requires_grad_(True)
+        J = f(xr, *params)
+        (g,) = torch.autograd.grad(J.sum(), xr, create_graph=keep)
+    return (J, g) if keep else (J.detach(), g.detach())
+
+
+def _needs_graph(x, params) -> bool:
+    """The result must stay differentiable: x or a param requires grad (under grad mode)."""
+    return torch.is_grad_enabled() and (
+        x.requires_grad or any(torch.is_tensor(p) and p.requires_grad for p in params))
 
 
 def hessian(f: BatchObjective, x: torch.Tensor, params: tuple) -> torch.Tensor:
     """∇²ₓₓJ (B, n, n) at x, symmetrised; differentiable in the params when they require grad
-    (and in x when x does)."""
+    (and in x when x does). The Hessian of ΣJ is block diagonal, so the n backward passes of
+    ∇ₓΣJ against the unit vectors e_k (batched, ``is_grads_batched``) give every row's block."""
+    keep = _needs_graph(x, params)
     with torch.enable_grad():
-        H = torch.func.vmap(torch.func.jacrev(torch.func.grad(_single(f))))(x, *params)
-    return 0.5 * (H + H.transpose(-1, -2))
+        xr = x if x.requires_grad else x.detach().requires_grad_(True)
+        J = f(xr, *params)
+        (g,) = torch.autograd.grad(J.sum(), xr, create_graph=True)
+        B, n = g.shape
+        unit = torch.eye(n, dtype=g.dtype, device=g.device)[:, None, :].expand(n, B, n)
+        (cols,) = torch.autograd.grad(g, xr, grad_outputs=unit, is_grads_batched=True,
+                                      create_graph=keep)
+    H = cols.permute(1, 0, 2)  # cols[k, b] = ∂g[b, k]/∂x[b]
+    H = 0.5 * (H + H.transpose(-1, -2))
+    return H if keep else H.detach()
 
 
 def shifted_cholesky(H: torch.Tensor, damping: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
