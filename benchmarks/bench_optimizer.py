@@ -105,11 +105,10 @@ def dense_table(args, over) -> None:
                     c, rel = dense_excess(r.coeffs, r.T, p[0], p[2], p[3], limits, args.dense)
                     cube.append(c)
                     lim.append(rel)
-            medians = {}
+            medians = {name: 1e3 * np.median(rows[name][2]) for name, _ in variants}
             for name, _ in variants:
                 cube, lim, times, conv, costs = (np.array(a) for a in rows[name])
                 times = times * 1e3
-                medians[name] = np.median(times)
                 ratio = (f" {medians[name] / medians['old']:5.2f}x" if name != "old" and "old" in rows
                          else "      ")
                 print(f"{n_pieces:>2} {rho:>5.0f} {name:>9} | {np.mean(cube <= 0.01):6.3f} "
