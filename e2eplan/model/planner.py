@@ -91,25 +91,17 @@ class LearnedPlanner:
 
         The objective (pieces, λ, limits, ρ) is the one the model was trained with (its stored config).
         """
-        import json
-
         from e2eplan.artifacts import require_attr_match
-        from e2eplan.config import CommonConfig, build
         from e2eplan.errors import ArtifactError
         from e2eplan.primitives.io import read_primitives
-        from e2eplan.train.checkpoint import load_network
+        from e2eplan.train.checkpoint import load_trained  # the model file is train's artifact
 
-        net, mf = load_network(model_h5)
+        net, _, common = load_trained(model_h5)
         lib = read_primitives(primitives_h5)
         require_attr_match(primitives_h5, "K against the model's", net.arch.k, lib.k)
         require_attr_match(primitives_h5, "Nλ against the model's", net.arch.n_points, lib.n_points)
         if not np.allclose(net.primitives.numpy(), lib.primitives, atol=1e-5):
             raise ArtifactError(f"{primitives_h5}: not the primitive library the model {model_h5} was trained with")
-        import h5py
-
-        with h5py.File(model_h5, "r") as f:
-            config = json.loads(f.attrs["config"])
-        common = build(CommonConfig, config.get("common", {}), "common.")
         return cls(net, top_k=top_k, optimize=optimize, pieces=common.pieces, lam=common.lam, limits=common.limits, rho=common.rho)
 
     # ------------------------------------------------------------------ plan

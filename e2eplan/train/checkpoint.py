@@ -67,6 +67,20 @@ def load_network(path: str | os.PathLike) -> tuple[PlannerNet, ModelFile]:
     return network_from_arrays(arch, mf.arrays, str(path)), mf
 
 
+def load_trained(path: str | os.PathLike):
+    """A model file → (network in eval mode, the file's record, the ``common`` config it was
+    trained with: pieces, λ, limits, ρ). The one reader behind
+    :meth:`e2eplan.model.planner.LearnedPlanner.from_files` and the sim's learned planner."""
+    import h5py
+
+    from e2eplan.config import CommonConfig, build
+
+    net, mf = load_network(path)
+    with h5py.File(path, "r") as f:
+        config = json.loads(f.attrs["config"])
+    return net, mf, build(CommonConfig, config.get("common", {}), "common.")
+
+
 def write_model(path: str | os.PathLike, net: PlannerNet, *, mode: str, history: list[dict], best_epoch: int,
                 final: dict, config: dict[str, Any], inputs: dict[str, str | os.PathLike]) -> None:
     """Write model.h5 atomically (schema e2eplan/model, provenance of config and inputs)."""

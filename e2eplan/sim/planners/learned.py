@@ -19,7 +19,6 @@ package is imported only when a model is loaded.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import time
 from dataclasses import dataclass, field
@@ -140,15 +139,10 @@ class LearnedSimPlanner(PlanningFramePlanner):
 @lru_cache(maxsize=8)
 def _load(model: str, mtime_ns: int):
     """(network, mode, the model's ``common`` config) of a model file (cached per path and mtime)."""
-    import h5py
+    from e2eplan.train.checkpoint import load_trained
 
-    from e2eplan.config import CommonConfig, build
-    from e2eplan.train.checkpoint import load_network
-
-    net, mf = load_network(model)
-    with h5py.File(model, "r") as f:
-        config = json.loads(f.attrs["config"])
-    return net, mf.mode, build(CommonConfig, config.get("common", {}), "common.")
+    net, mf, common = load_trained(model)
+    return net, mf.mode, common
 
 
 def load_learned(model: str | os.PathLike, *, top_k: int, optimize: bool, v_max: float | None = None):
