@@ -8,6 +8,7 @@ batched dense LU is a handful of kernels, where a banded elimination would be 6N
 
 from __future__ import annotations
 
+import contextlib
 from functools import lru_cache
 
 import numpy as np
@@ -56,10 +57,23 @@ def _layout(n_pieces: int):
     return np.array(dep, dtype=np.int64).T, np.array(const).T
 
 
-@lru_cache(maxsize=32)
+_OUTSIDE_TRANSFORMS = getattr(torch._C, "_DisableFuncTorch", contextlib.nullcontext)
+"""A context in which tensors are made as if no ``torch.func`` transform were running."""
+
+
 def _selection(n_pieces: int, dtype: torch.dtype, device: str):
     """Constant tensors placing the T-dependent entries: (gather indices piece, k, n), the
-    0/1 selection S (nnz, (6N)²) and the constant part (6N)² of A, flattened."""
+    0/1 selection S (nnz, (6N)²) and the constant part (6N)² of A, flattened; cached.
+
+    Made outside any ``torch.func`` transform: a cached tensor first made inside one (say
+    ``torch.func.hessian``) belongs to that transform's level, and a later transform that
+    meets it fails with "INTERNAL ASSERT FAILED … escaped?" (torch 2.13)."""
+    with _OUTSIDE_TRANSFORMS():
+        return _selection_cached(n_pieces, dtype, device)
+
+
+@lru_cache(maxsize=32)
+def _selection_cached(n_pieces: int, dtype: torch.dtype, device: str):
     (rows, cols, piece, k, n), (crow, ccol, cval) = _layout(n_pieces)
     size = 6 * n_pieces
     sel = np.zeros((rows.shape[0], size * size))

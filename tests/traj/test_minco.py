@@ -183,3 +183,23 @@ def test_shape_errors():
         minco.coefficients(head, tail, q[:1], T)
     with pytest.raises(ValueError):
         minco.coefficients(head[:2], tail, q, T)
+
+
+def test_torch_system_matrix_cache_survives_torch_func_transforms():
+    """The cached constant tensors of A(T) are made outside any torch.func transform: filled
+    first inside a hessian, they still serve a later jacrev(grad) (torch 2.13 raised
+    "INTERNAL ASSERT FAILED ... escaped?" there), with the same numbers, and the T_to_tau twin
+    inverts the torch time map."""
+    import torch
+
+    from e2eplan.traj import minco_torch
+
+    minco_torch._selection_cached.cache_clear()
+    T = torch.tensor([0.7, 1.3, 0.9, 2.1], dtype=torch.float64)
+    g = lambda t: (minco_torch.system_matrix(t[None])[0] ** 2).sum()  # noqa: E731
+    H1 = torch.func.hessian(g)(T)
+    H2 = torch.func.jacrev(torch.func.grad(g))(T)
+    torch.testing.assert_close(H1, H2)
+    assert H1.abs().max() > 0
+    tau = torch.linspace(-3.0, 3.0, 13, dtype=torch.float64)
+    torch.testing.assert_close(minco_torch.T_to_tau(minco_torch.tau_to_T(tau)), tau)
