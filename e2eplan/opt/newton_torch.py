@@ -19,10 +19,10 @@ the KKT derivative (:mod:`e2eplan.opt.kkt`) the Hessian of its Lagrangian from :
 **Objective contract.** ``f(x, *params) -> J`` with x (B, n) and every param (B, ...): row b of J
 depends on row b of x and of the params only, so the gradient and the Hessian of ΣJ give every
 row's own (:func:`gradient`, :func:`hessian`: reverse over reverse, n batched backward passes,
-always in grad mode). This is ~25× faster on the CPU than vmap over samples of
-``torch.func.jacrev(grad)`` (0.19 s against ~8 ms a call, B = 3), and avoids the NaN rows
-torch 2.13 gave for ``torch.func`` transforms under ``torch.no_grad()`` and for vmap of
-``torch.func.hessian``.
+always in grad mode). On a CPU it costs about what vmap over samples of
+``torch.func.jacrev(grad)`` cost (0.18 against 0.19 s a call at B = 3; the double backward
+through the MINCO solve dominates both), and it avoids the NaN rows torch 2.13 gave for
+``torch.func`` transforms under ``torch.no_grad()`` and for vmap of ``torch.func.hessian``.
 
 Status codes: :class:`e2eplan.opt.constants.Status`.
 """
