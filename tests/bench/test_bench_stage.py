@@ -208,13 +208,20 @@ def test_bad_inputs_refused_before_writing(bench_data, tmp_path, case):
     assert not out.exists()
 
 
-def test_cli_bad_baseline_one_line_exit_1(bench_data, tmp_path):
-    d = bench_data
+def _bench_cli(d, out, baseline=None):
+    """``e2eplan bench`` on the bench_data files in a subprocess (baseline: the imitation model
+    unless given) → the CompletedProcess."""
     env = {**os.environ, "DVC_NO_ANALYTICS": "1", "OMP_NUM_THREADS": "1"}
+    baseline = d["baseline"] if baseline is None else baseline
+    return subprocess.run([sys.executable, "-m", "e2eplan.cli", "bench", "--worlds", str(d["worlds"]),
+                           "--dataset", str(d["dataset"]), "--primitives", str(d["primitives"]),
+                           "--model", str(d["model"]), "--baseline", str(baseline), "--out", str(out), "-q"],
+                          capture_output=True, text=True, env=env, timeout=120)
+
+
+def test_cli_bad_baseline_one_line_exit_1(bench_data, tmp_path):
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "e2eplan.cli", "bench", "--worlds", str(d["worlds"]), "--dataset", str(d["dataset"]),
-                           "--primitives", str(d["primitives"]), "--model", str(d["model"]), "--baseline", str(d["model"]),
-                           "--out", str(out), "-q"], capture_output=True, text=True, env=env, timeout=120)
+    proc = _bench_cli(bench_data, out, baseline=bench_data["model"])
     assert proc.returncode == 1
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "imitation mode" in lines[0] and "Traceback" not in proc.stderr
@@ -222,13 +229,9 @@ def test_cli_bad_baseline_one_line_exit_1(bench_data, tmp_path):
 
 
 def test_cli_out_that_is_a_file_one_line_exit_2_before_any_work(bench_data, tmp_path):
-    d = bench_data
-    env = {**os.environ, "DVC_NO_ANALYTICS": "1", "OMP_NUM_THREADS": "1"}
     out = tmp_path / "bench"
     out.write_text("not a folder")
-    proc = subprocess.run([sys.executable, "-m", "e2eplan.cli", "bench", "--worlds", str(d["worlds"]), "--dataset", str(d["dataset"]),
-                           "--primitives", str(d["primitives"]), "--model", str(d["model"]), "--baseline", str(d["baseline"]),
-                           "--out", str(out), "-q"], capture_output=True, text=True, env=env, timeout=120)
+    proc = _bench_cli(bench_data, out)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "not a directory" in lines[0] and "Traceback" not in proc.stderr
