@@ -175,10 +175,6 @@ class CubeTrajectoryLayer(nn.Module):
         """J (B,) at x (B, 4N−3): the batch objective of the Newton loop and the implicit step."""
         return cost_x(x, head, tail, centers, half, self.limits, self.rho, self.options)
 
-    def _objective(self, head, tail, centers, half):
-        """x ↦ J (B,) for fixed parameters (a closure of :meth:`_f`)."""
-        return lambda x: self._f(x, head, tail, centers, half)
-
     def _check(self, head, tail, centers, half) -> None:
         M = self.pieces * self.lam
         B = centers.shape[0] if centers.dim() == 3 else -1

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from e2eplan.opt.config import DEFAULT_RHO, Limits, SolverOptions
-from e2eplan.opt.constants import CONVERGED_STATUSES, NOT_FINITE
+from e2eplan.opt.constants import NOT_FINITE
 from e2eplan.opt.newton_torch import newton
 from e2eplan.opt.objective_torch import cost_x, dense_violation, durations, join_x, ops, split_x
 from e2eplan.opt.problem import finish, pack_x, warm_start
@@ -77,11 +77,6 @@ class TorchSolution:
     max_violation: torch.Tensor
     """(B,) the dense check (:func:`~e2eplan.opt.objective_torch.dense_violation`; inf where
     not finite)."""
-
-    @property
-    def converged(self) -> torch.Tensor:
-        """(B,) bool."""
-        return torch.isin(self.status, torch.tensor(CONVERGED_STATUSES, device=self.status.device))
 
 
 def solve_torch(head, tail, centers, half, limits: Limits, rho: float, options: SolverOptions,
