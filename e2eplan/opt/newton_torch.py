@@ -61,10 +61,11 @@ def _needs_graph(x, params) -> bool:
         x.requires_grad or any(torch.is_tensor(p) and p.requires_grad for p in params))
 
 
-def hessian(f: BatchObjective, x: torch.Tensor, params: tuple) -> torch.Tensor:
-    """∇²ₓₓJ (B, n, n) at x, symmetrised; differentiable in the params when they require grad
-    (and in x when x does). The Hessian of ΣJ is block diagonal, so the n backward passes of
-    ∇ₓΣJ against the unit vectors e_k (batched, ``is_grads_batched``) give every row's block."""
+def derivatives(f: BatchObjective, x: torch.Tensor, params: tuple):
+    """(J (B,), ∇ₓJ (B, n), ∇²ₓₓJ (B, n, n) symmetrised) at x from one forward pass;
+    differentiable in the params when they require grad (and in x when x does). The Hessian of
+    ΣJ is block diagonal, so the n backward passes of ∇ₓΣJ against the unit vectors e_k
+    (batched, ``is_grads_batched``) give every row's block."""
     keep = _needs_graph(x, params)
     with torch.enable_grad():
         xr = x if x.requires_grad else x.detach().requires_grad_(True)
@@ -76,7 +77,12 @@ def hessian(f: BatchObjective, x: torch.Tensor, params: tuple) -> torch.Tensor:
                                       create_graph=keep)
     H = cols.permute(1, 0, 2)  # cols[k, b] = ∂g[b, k]/∂x[b]
     H = 0.5 * (H + H.transpose(-1, -2))
-    return H if keep else H.detach()
+    return (J, g, H) if keep else (J.detach(), g.detach(), H.detach())
+
+
+def hessian(f: BatchObjective, x: torch.Tensor, params: tuple) -> torch.Tensor:
+    """∇²ₓₓJ (B, n, n) at x (:func:`derivatives`)."""
+    return derivatives(f, x, params)[2]
 
 
 def shifted_cholesky(H: torch.Tensor, damping: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -160,10 +166,7 @@ def newton(f: BatchObjective, x0: torch.Tensor, params: tuple, *, steps: int, gr
 
     def state(x):
         """J, g (with the graph when keep_graph), H (detached unless keep_graph)."""
-        J, g = gradient(f, x, live)
-        H = hessian(f, x if keep_graph else x.detach(), live)
-        if not keep_graph:
-            J, g, H = J.detach(), g.detach(), H.detach()
+        J, g, H = derivatives(f, x if keep_graph else x.detach(), live)
         ok = torch.isfinite(J) & torch.isfinite(g).all(-1) & torch.isfinite(H).flatten(1).all(1)
         return J, g, H, ok
 
