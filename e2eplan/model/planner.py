@@ -1,24 +1,32 @@
-"""``LearnedPlanner``: depth image + state + goal → a flyable trajectory (DESIGN §7, §12).
+"""``LearnedPlanner``: depth image + state + goal → a flyable trajectory (DESIGN §7, §9, §12).
 
 Order of one ``plan`` call, each step timed into ``latency_ms``:
 
-1. *preprocess*: numpy inputs → float32 tensors (non-finite depth reads as no return);
+1. *preprocess*: the inputs checked (:func:`check_depth`, :func:`check_state`) and turned into
+   float32 tensors (non-finite depth reads as no return);
 2. *network*: encoder, primitive logits, the top-k primitives' corridors in one batch;
-3. *optimisation*: the k corridors in one call of the fast batched solver
+3. *optimisation*: the k corridors — and, when the goal is closer than the horizon, one
+   **arrival** corridor that ends at rest at the goal itself (straight cubes of the network's
+   largest half side from the origin to the goal) — in one call of the fast batched solver
    (:func:`e2eplan.opt.plan_in_cubes_batch`, numba L-BFGS, no polish, no autograd); with
    ``optimize=False`` instead the top-1 cube centres at the piece ends are joined by the
    unconstrained minimum-jerk MINCO (durations from the solver's warm start) — a baseline like
    iPlanner's spline through network points;
-4. *selection*: the lowest-cost candidate that converged and is feasible.
+4. *gate* (when the planner has a :class:`~e2eplan.model.gate.DepthGate`): every candidate checked
+   against the depth image it was planned from (map-free: inflated samples in front of the
+   measured depth; unknown near the camera is unsafe);
+5. *selection*: the lowest-cost candidate that converged, is feasible and passed the gate.
 
-Boundary states (DESIGN §8): head (0, v, a) in the planning frame, tail (last cube centre, 0, 0).
-Never NaN: when no candidate is usable the result has ``ok = False`` and a finite trajectory
+Boundary states (DESIGN §8): head (0, v, a) in the planning frame, tail (last cube centre, 0, 0)
+(the goal for the arrival corridor). Never NaN: when no candidate is usable the result has
+``ok = False``, a ``reason`` ('not_converged', 'gate', 'invalid_state') and a finite trajectory
 (the lowest-cost finite candidate, else hovering at the origin).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import numbers
 import os
 import time
 from dataclasses import dataclass, field
@@ -28,6 +36,18 @@ import torch
 
 from e2eplan.model.network import PlannerNet
 from e2eplan.opt.config import DEFAULT_RHO, Limits, SolverOptions
+
+ARRIVAL = -2
+"""``primitive`` of the arrival candidate (no primitive of the library)."""
+
+MM_PER_M = 1000.0
+"""Integer (unsigned) depth images are millimetres, as dataset.h5 stores them (DESIGN §6)."""
+
+MAX_DEPTH_M = 1000.0
+"""A float depth image with a finite pixel beyond this is taken for millimetres and refused."""
+
+REASONS = ("", "not_converged", "gate", "invalid_state")
+"""Why a plan is not ok ('' when it is)."""
 
 
 def inference_options() -> SolverOptions:
@@ -39,6 +59,43 @@ def inference_options() -> SolverOptions:
 
     base = SolverOptions()
     return dataclasses.replace(default_layer_options(), grad_tol=base.grad_tol, rel_cost_tol=base.rel_cost_tol, max_iterations=base.max_iterations)
+
+
+def check_depth(depth, shape: tuple[int, int]) -> np.ndarray:
+    """A depth image → float32 (H, W) metres, by the stated rule: float images are metres (a finite
+    pixel above :data:`MAX_DEPTH_M` is refused as millimetres), unsigned integer images are
+    millimetres (dataset.h5's storage); any other dtype or shape raises ValueError."""
+    d = np.asarray(depth)
+    if d.shape != tuple(shape):
+        raise ValueError(f"depth must be {tuple(shape)} (H, W), got {d.shape}")
+    if d.dtype.kind == "u":
+        return (d.astype(np.float32) / np.float32(MM_PER_M)).astype(np.float32)
+    if d.dtype.kind != "f":
+        raise ValueError(f"depth must be float metres or unsigned-integer millimetres, got dtype {d.dtype}")
+    d = d.astype(np.float32, copy=False)
+    finite = d[np.isfinite(d)]
+    if finite.size and float(finite.max()) > MAX_DEPTH_M:
+        raise ValueError(f"depth has a pixel at {float(finite.max()):.0f} m: float images are metres (millimetres come as unsigned integers)")
+    return d
+
+
+def check_state(velocity, acceleration, goal) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(velocity, acceleration, goal) each (3,) float64, or None when any is not finite; a wrong
+    shape raises ValueError."""
+    out = []
+    for name, x in (("velocity", velocity), ("acceleration", acceleration), ("goal", goal)):
+        a = np.asarray(x, dtype=np.float64)
+        if a.shape != (3,):
+            raise ValueError(f"{name} must have shape (3,), got {a.shape}")
+        out.append(a)
+    return None if not all(np.all(np.isfinite(a)) for a in out) else tuple(out)
+
+
+def level_camera_pose() -> tuple[np.ndarray, np.ndarray]:
+    """(R, t) of a level camera at the planning origin: p_optical = R @ p_plan + t."""
+    from e2eplan.render.camera import R_BODY_OPTICAL
+
+    return R_BODY_OPTICAL.T.copy(), np.zeros(3)
 
 
 @dataclass
@@ -54,42 +111,62 @@ class PlanOutcome:
     cube_half: np.ndarray
     """(Nλ,) its half sides."""
     primitive: int
-    """The chosen primitive (index into the library)."""
+    """The chosen primitive (index into the library; :data:`ARRIVAL` for the arrival corridor)."""
     cost: float
     """Objective J of the optimised trajectory (energy + ρΣT for optimize=False); inf when nothing finite came out."""
     energy: float
     """∫‖jerk‖² dt of the trajectory."""
     ok: bool
-    """The trajectory converged and is feasible (finite, for optimize=False)."""
+    """The trajectory converged, is feasible (finite, for optimize=False) and passed the gate."""
+    reason: str = ""
+    """Why not ok: one of :data:`REASONS`."""
+    safe_until: float = 0.0
+    """Local time (s) up to which the gate verified the returned trajectory (its end when safe;
+    the end as well when the planner has no gate)."""
     latency_ms: dict[str, float] = field(default_factory=dict)
-    """preprocess, network, optimisation, selection, total (ms)."""
+    """preprocess, network, optimisation, gate, selection, total (ms)."""
     candidates: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    """(k,) the primitives tried, most likely first."""
+    """(k,) the primitives tried, most likely first (then :data:`ARRIVAL` when tried)."""
     candidate_cost: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    """(k,) their costs (inf where not ok)."""
+    """(k,) their costs (inf where not usable)."""
+    gate_safe: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    """(k,) which candidates passed the gate (all True without a gate)."""
 
 
 class LearnedPlanner:
-    """The trained network plus the embedded optimiser; ``plan`` is the entry point (DESIGN §12)."""
+    """The trained network plus the embedded optimiser and the run-time gate; ``plan`` is the entry
+    point (DESIGN §12)."""
 
     def __init__(self, net: PlannerNet, *, top_k: int = 3, optimize: bool = True, pieces: int = 4, lam: int = 5,
-                 limits: Limits | None = None, rho: float = DEFAULT_RHO, options: SolverOptions | None = None) -> None:
-        if top_k < 1:
-            raise ValueError(f"top_k must be >= 1, got {top_k}")
+                 limits: Limits | None = None, rho: float = DEFAULT_RHO, options: SolverOptions | None = None,
+                 horizon: float = 8.0, gate=None, arrival: bool = True) -> None:
+        if isinstance(top_k, bool) or not isinstance(top_k, numbers.Integral) or top_k < 1:
+            raise ValueError(f"top_k must be an integer >= 1, got {top_k!r}")
+        for name, flag in (("optimize", optimize), ("arrival", arrival)):
+            if not isinstance(flag, (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {flag!r}")
         if pieces * lam != net.arch.n_points:
             raise ValueError(f"pieces*lam = {pieces * lam} does not match the network's Nλ = {net.arch.n_points}")
+        if not (np.isfinite(horizon) and horizon > 0):
+            raise ValueError(f"horizon must be > 0, got {horizon!r}")
         self.net = net.eval()
-        self.top_k, self.optimize = int(top_k), bool(optimize)
+        self.top_k, self.optimize, self.arrival = int(top_k), bool(optimize), bool(arrival)
         self.pieces, self.lam = int(pieces), int(lam)
         self.limits = Limits() if limits is None else limits
         self.rho = float(rho)
         self.options = inference_options() if options is None else options
+        self.horizon = float(horizon)
+        self.gate = gate
+        self._level = level_camera_pose()
 
     @classmethod
-    def from_files(cls, model_h5: str | os.PathLike, primitives_h5: str | os.PathLike, top_k: int = 3, optimize: bool = True) -> "LearnedPlanner":
+    def from_files(cls, model_h5: str | os.PathLike, primitives_h5: str | os.PathLike, top_k: int = 3, optimize: bool = True,
+                   gate: bool = True) -> "LearnedPlanner":
         """Load a model file and check it against the primitive library (K, Nλ and the primitives themselves).
 
-        The objective (pieces, λ, limits, ρ) is the one the model was trained with (its stored config).
+        The objective (pieces, λ, limits, ρ) and the horizon are the ones the model was trained
+        with (its stored config); ``gate`` builds a :class:`~e2eplan.model.gate.DepthGate` for the
+        model's camera and ``common.drone_radius``.
         """
         from e2eplan.artifacts import require_attr_match
         from e2eplan.errors import ArtifactError
@@ -102,54 +179,99 @@ class LearnedPlanner:
         require_attr_match(primitives_h5, "Nλ against the model's", net.arch.n_points, lib.n_points)
         if not np.allclose(net.primitives.numpy(), lib.primitives, atol=1e-5):
             raise ArtifactError(f"{primitives_h5}: not the primitive library the model {model_h5} was trained with")
-        return cls(net, top_k=top_k, optimize=optimize, pieces=common.pieces, lam=common.lam, limits=common.limits, rho=common.rho)
+        return cls(net, top_k=top_k, optimize=optimize, pieces=common.pieces, lam=common.lam, limits=common.limits,
+                   rho=common.rho, horizon=common.horizon, gate=make_gate(common) if gate else None)
 
     # ------------------------------------------------------------------ plan
 
-    def plan(self, depth: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray, goal: np.ndarray) -> PlanOutcome:
-        """depth (H, W) metres, velocity, acceleration, goal (3,) planning frame → :class:`PlanOutcome`."""
+    def plan(self, depth: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray, goal: np.ndarray, *,
+             camera_pose: tuple[np.ndarray, np.ndarray] | None = None) -> PlanOutcome:
+        """depth (H, W) metres (float) or millimetres (unsigned int), velocity, acceleration, goal
+        (3,) planning frame → :class:`PlanOutcome`. ``camera_pose`` = (R (3, 3), t (3,)) maps the
+        planning frame into the optical frame of the camera that took ``depth`` (None: a level
+        camera at the planning origin). A non-finite state gives ``ok=False``, reason
+        'invalid_state', never a plan; a wrong shape or dtype raises ValueError."""
         t0 = time.perf_counter()
-        H, W = self.net.arch.height, self.net.arch.width
-        d = np.asarray(depth, dtype=np.float32)
-        if d.shape != (H, W):
-            raise ValueError(f"depth must be ({H}, {W}), got {d.shape}")
-        state = [np.nan_to_num(np.asarray(x, dtype=np.float32).reshape(3), nan=0.0, posinf=0.0, neginf=0.0) for x in (velocity, acceleration, goal)]
+        d = check_depth(depth, (self.net.arch.height, self.net.arch.width))
+        state = check_state(velocity, acceleration, goal)
+        if state is None:
+            out = self._hover(None, None, -1)
+            out.reason = "invalid_state"
+            out.latency_ms = {"preprocess": 1e3 * (time.perf_counter() - t0), "network": 0.0, "optimisation": 0.0,
+                              "gate": 0.0, "selection": 0.0, "total": 1e3 * (time.perf_counter() - t0)}
+            return out
+        R, t_cam = self._level if camera_pose is None else (np.asarray(camera_pose[0], np.float64), np.asarray(camera_pose[1], np.float64))
         dt = torch.from_numpy(d)[None]
-        v, a, g = (torch.from_numpy(x)[None] for x in state)
+        v, a, g = (torch.from_numpy(x.astype(np.float32))[None] for x in state)
         t1 = time.perf_counter()
         with torch.inference_mode():
             prim, centers, half = self.net.top_k(dt, v, a, g, self.top_k if self.optimize else 1)
         prim, centers, half = prim[0].numpy().astype(np.int64), centers[0].double().numpy(), half[0].double().numpy()
         t2 = time.perf_counter()
-        head = np.stack([np.zeros(3), state[0].astype(np.float64), state[1].astype(np.float64)])
-        k = len(prim)
+        head = np.stack([np.zeros(3), state[0], state[1]])
         if self.optimize:
+            prim, centers, half, tail = self._with_arrival(prim, centers, half, state[2])
             from e2eplan.opt import plan_in_cubes_batch
 
-            res = plan_in_cubes_batch(np.repeat(head[None], k, 0), None, centers, half, self.limits, rho=self.rho, options=self.options, pieces=self.pieces)
+            k = len(prim)
+            res = plan_in_cubes_batch(np.repeat(head[None], k, 0), tail, centers, half, self.limits, rho=self.rho,
+                                      options=self.options, pieces=self.pieces)
             coeffs, T, cost, energy, ok = res.coeffs, res.T, res.cost, res.energy, res.ok
         else:
+            k = 1
             coeffs, T, cost, energy, ok = self._spline(head, centers[0])
         t3 = time.perf_counter()
-        finite = np.isfinite(cost) & np.isfinite(coeffs.reshape(k, -1)).all(1) & np.isfinite(T).all(1)
+        finite = np.isfinite(cost) & np.isfinite(coeffs.reshape(k, -1)).all(1) & np.isfinite(T).all(1) & (T > 0).all(1)
         usable = ok & finite
-        cand_cost = np.where(usable, cost, np.inf)
-        if usable.any():
-            j = int(np.argmin(cand_cost))
-        elif finite.any():
-            j = int(np.argmin(np.where(finite, cost, np.inf)))
+        total_T = np.where(finite, np.where(np.isfinite(T), T, 0.0).sum(1), 0.0)
+        if self.gate is not None and finite.any():
+            self.gate.set_image(d)
+            cf = np.where(finite[:, None, None, None], coeffs, 0.0)
+            Tf = np.where(finite[:, None], T, 1.0)
+            g_res = self.gate.check(cf, Tf, R, t_cam)
+            safe, safe_until = np.asarray(g_res.safe, bool) & finite, np.where(finite, g_res.safe_until, 0.0)
         else:
-            j = -1
+            safe, safe_until = finite.copy(), total_T
+        t4 = time.perf_counter()
+        cand_cost = np.where(usable & safe, cost, np.inf)
+        if (usable & safe).any():
+            j, reason = int(np.argmin(cand_cost)), ""
+        elif usable.any():
+            j, reason = int(np.argmin(np.where(usable, cost, np.inf))), "gate"
+        elif finite.any():
+            j, reason = int(np.argmin(np.where(finite, cost, np.inf))), "not_converged"
+        else:
+            j, reason = -1, "not_converged"
         if j >= 0:
             out = PlanOutcome(coeffs=coeffs[j].copy(), durations=T[j].copy(), cube_center=centers[j].copy(), cube_half=half[j].copy(),
-                              primitive=int(prim[j]), cost=float(cost[j]), energy=float(energy[j]), ok=bool(usable[j]))
+                              primitive=int(prim[j]), cost=float(cost[j]), energy=float(energy[j]), ok=reason == "",
+                              reason=reason, safe_until=float(safe_until[j]))
         else:
             out = self._hover(centers, half, int(prim[0]))
-        t4 = time.perf_counter()
-        out.candidates, out.candidate_cost = prim, cand_cost
+            out.reason = reason
+        t5 = time.perf_counter()
+        out.candidates, out.candidate_cost, out.gate_safe = prim, cand_cost, safe
         out.latency_ms = {"preprocess": 1e3 * (t1 - t0), "network": 1e3 * (t2 - t1), "optimisation": 1e3 * (t3 - t2),
-                          "selection": 1e3 * (t4 - t3), "total": 1e3 * (t4 - t0)}
+                          "gate": 1e3 * (t4 - t3), "selection": 1e3 * (t5 - t4), "total": 1e3 * (t5 - t0)}
         return out
+
+    def _with_arrival(self, prim, centers, half, goal):
+        """The network's k corridors (tails None: their last centres) plus, when the goal is closer
+        than the horizon, the arrival corridor: Nλ straight cubes of half side h_max from the origin
+        to the goal, tail (goal, 0, 0). → primitives (k',), centres (k', Nλ, 3), half (k', Nλ), tails (k', 3, 3)."""
+        k, n = centers.shape[:2]
+        tail = np.zeros((k, 3, 3))
+        tail[:, 0] = centers[:, -1]
+        dist = float(np.linalg.norm(goal))
+        if not self.arrival or dist >= self.horizon * (1.0 - 1e-6):
+            return prim, centers, half, tail
+        s = np.arange(1, n + 1, dtype=np.float64) / n
+        c_arr = s[:, None] * goal[None]
+        h_arr = np.full(n, float(self.net.arch.network.h_max))
+        t_arr = np.zeros((1, 3, 3))
+        t_arr[0, 0] = goal
+        return (np.append(prim, ARRIVAL), np.concatenate([centers, c_arr[None]]), np.concatenate([half, h_arr[None]]),
+                np.concatenate([tail, t_arr]))
 
     def _spline(self, head: np.ndarray, centers: np.ndarray):
         """Unconstrained minimum-jerk MINCO through the cube centres at the piece ends (k = 1 candidate)."""
@@ -168,8 +290,17 @@ class LearnedPlanner:
         ok = np.array([np.isfinite(cost)])
         return c[None], T, np.array([cost]), np.array([e]), ok
 
-    def _hover(self, centers: np.ndarray, half: np.ndarray, primitive: int) -> PlanOutcome:
+    def _hover(self, centers: np.ndarray | None, half: np.ndarray | None, primitive: int) -> PlanOutcome:
         """A finite, flagged stand-in when no candidate is finite: stay at the origin for 1 s per piece."""
-        return PlanOutcome(coeffs=np.zeros((self.pieces, 6, 3)), durations=np.ones(self.pieces),
-                           cube_center=np.nan_to_num(centers[0]), cube_half=np.nan_to_num(half[0]),
+        n = self.net.arch.n_points
+        c = np.zeros((n, 3)) if centers is None else np.nan_to_num(centers[0])
+        h = np.zeros(n) if half is None else np.nan_to_num(half[0])
+        return PlanOutcome(coeffs=np.zeros((self.pieces, 6, 3)), durations=np.ones(self.pieces), cube_center=c, cube_half=h,
                            primitive=primitive, cost=float("inf"), energy=0.0, ok=False)
+
+
+def make_gate(common):
+    """The :class:`~e2eplan.model.gate.DepthGate` of a model's ``common`` config (its camera, its drone radius)."""
+    from e2eplan.model.gate import DepthGate, GateSettings
+
+    return DepthGate(common.camera, GateSettings(radius=float(common.drone_radius)))

@@ -1,4 +1,5 @@
-"""LearnedPlanner.plan: finite results on blank and NaN images, top-k selection, the spline baseline."""
+"""LearnedPlanner.plan: finite results on blank and NaN images, top-k selection, the spline baseline,
+input checks (state, depth units, arguments), the arrival corridor and selection through the gate."""
 
 import numpy as np
 import pytest
@@ -7,7 +8,7 @@ from model_cases import ARCH, make_net
 from e2eplan.model.planner import LearnedPlanner
 from e2eplan.traj import minco
 
-LATENCY_KEYS = {"preprocess", "network", "optimisation", "selection", "total"}
+LATENCY_KEYS = {"preprocess", "network", "optimisation", "gate", "selection", "total"}
 
 
 def _check_outcome(out, k_expected):
@@ -41,10 +42,99 @@ def test_plan_is_finite_on_a_blank_and_a_nan_image(image):
     assert out.cost == pytest.approx(np.min(out.candidate_cost))
 
 
-def test_nan_state_is_flagged_or_finite_never_nan():
+@pytest.mark.parametrize("bad", ["velocity", "acceleration", "goal"])
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_a_non_finite_state_is_refused_never_planned_as_at_rest(bad, value):
     planner = LearnedPlanner(make_net(), top_k=2)
-    out = planner.plan(np.full((ARCH.height, ARCH.width), np.nan), np.array([np.nan, 0, 0]), np.zeros(3), np.array([np.inf, 0, 0]))
-    _check_outcome(out, 2)
+    state = {"velocity": np.array([1.0, 0, 0]), "acceleration": np.zeros(3), "goal": np.array([8.0, 0, 0])}
+    state[bad] = state[bad].copy()
+    state[bad][1] = value
+    out = planner.plan(np.full((ARCH.height, ARCH.width), 10.0, np.float32), **state)
+    assert not out.ok and out.reason == "invalid_state"
+    for a in (out.coeffs, out.durations, out.cube_center, out.cube_half):
+        assert np.all(np.isfinite(a))
+    assert set(out.latency_ms) == LATENCY_KEYS
+
+
+def test_millimetre_depth_is_converted_by_its_dtype_and_refused_as_float():
+    planner = LearnedPlanner(make_net(), top_k=2)
+    rng = np.random.default_rng(0)
+    mm = rng.integers(500, 20000, size=(ARCH.height, ARCH.width)).astype(np.uint16)
+    state = (np.array([1.0, 0, 0]), np.zeros(3), np.array([8.0, 0, 0]))
+    as_mm = planner.plan(mm, *state)
+    as_m = planner.plan(mm.astype(np.float32) / 1000.0, *state)
+    assert as_mm.primitive == as_m.primitive
+    np.testing.assert_allclose(as_mm.cube_center, as_m.cube_center, atol=1e-6)
+    with pytest.raises(ValueError, match="metres"):
+        planner.plan(mm.astype(np.float32), *state)  # millimetres as float
+    for dtype in (np.int32, bool, np.complex64):
+        with pytest.raises(ValueError, match="dtype"):
+            planner.plan(mm.astype(dtype), *state)
+    with pytest.raises(ValueError, match=r"velocity must have shape \(3,\)"):
+        planner.plan(mm, np.zeros(2), np.zeros(3), np.zeros(3))
+
+
+@pytest.mark.parametrize("kwargs", [{"top_k": 2.5}, {"top_k": 0}, {"top_k": True}, {"top_k": "3"},
+                                    {"optimize": "no"}, {"optimize": 1}, {"arrival": None}, {"horizon": -1.0}])
+def test_bad_arguments_are_refused(kwargs):
+    with pytest.raises(ValueError):
+        LearnedPlanner(make_net(), **kwargs)
+
+
+class FakeGate:
+    """Marks the candidates in ``safe_rows`` safe (everything else unsafe from t = 0)."""
+
+    def __init__(self, safe_rows):
+        self.safe_rows, self.images, self.calls = set(safe_rows), 0, []
+
+    def set_image(self, depth):
+        self.images += 1
+
+    def check(self, coeffs, durations, R, t, t_from=0.0):
+        from types import SimpleNamespace
+
+        k = coeffs.shape[0]
+        self.calls.append((coeffs.shape, R.copy(), t.copy()))
+        safe = np.array([i in self.safe_rows for i in range(k)])
+        return SimpleNamespace(safe=safe, safe_until=np.where(safe, durations.sum(1), 0.0), unknown=np.zeros(k, bool))
+
+
+def test_selection_takes_the_cheapest_candidate_that_passed_the_gate():
+    depth = np.full((ARCH.height, ARCH.width), 20.0, np.float32)
+    state = (np.array([1.0, 0, 0]), np.zeros(3), np.array([8.0, 0, 0]))
+    free = LearnedPlanner(make_net(), top_k=4).plan(depth, *state)
+    assert free.ok and len(free.candidates) == 4  # the goal at the horizon: no arrival corridor
+    order = np.argsort(free.candidate_cost)
+    worst = int(order[-1])
+    gate = FakeGate({worst})
+    out = LearnedPlanner(make_net(), top_k=4, gate=gate).plan(depth, *state)
+    assert out.ok and out.primitive == int(free.candidates[worst]) and gate.images == 1
+    assert out.gate_safe.tolist() == [i == worst for i in range(4)]
+    R, t = gate.calls[0][1:]
+    np.testing.assert_allclose(R @ np.array([1.0, 0, 0]), [0, 0, 1])  # level camera: planning x is the optical axis
+    np.testing.assert_allclose(t, 0.0)
+    none = LearnedPlanner(make_net(), top_k=4, gate=FakeGate(set())).plan(depth, *state)
+    assert not none.ok and none.reason == "gate" and none.safe_until == 0.0
+    assert np.all(np.isfinite(none.coeffs)) and np.isinf(none.candidate_cost).all()
+
+
+def test_a_goal_within_the_horizon_gets_an_arrival_corridor_that_ends_at_rest_on_it():
+    from e2eplan.model.planner import ARRIVAL
+    from e2eplan.traj import poly
+
+    depth = np.full((ARCH.height, ARCH.width), 20.0, np.float32)
+    goal = np.array([3.0, 0.5, 0.2])
+    out = LearnedPlanner(make_net(), top_k=3).plan(depth, np.array([1.5, 0, 0]), np.zeros(3), goal)
+    assert ARRIVAL in out.candidates.tolist() and len(out.candidates) == 4
+    assert out.ok and out.primitive == ARRIVAL  # the shortest way, nothing in view
+    end = poly.evaluate(out.coeffs, out.durations, np.array([out.durations.sum()]), 0)[0]
+    np.testing.assert_allclose(end, goal, atol=1e-6)
+    for deriv in (1, 2):
+        np.testing.assert_allclose(poly.evaluate(out.coeffs, out.durations, np.array([out.durations.sum()]), deriv)[0], 0.0, atol=1e-6)
+    # the gate still decides: an unsafe arrival corridor falls back to the network's
+    gated = LearnedPlanner(make_net(), top_k=3, gate=FakeGate({0, 1, 2})).plan(depth, np.array([1.5, 0, 0]), np.zeros(3), goal)
+    assert gated.ok and gated.primitive != ARRIVAL
+    assert ARRIVAL not in LearnedPlanner(make_net(), top_k=3, arrival=False).plan(depth, np.zeros(3), np.zeros(3), goal).candidates
 
 
 def test_spline_baseline_passes_through_the_piece_end_centres():
