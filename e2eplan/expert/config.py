@@ -76,6 +76,17 @@ class RecordExpertsConfig:
     points between them (the optimizer's dense check; failure ``infeasible``). Off: only the
     constraint points must lie in their boxes (the paper's constraint) and the exact clearance
     check guards the stretches between them."""
+    perturbed_per_state: int = param(1, ge=0, le=100)
+    """Perturbed starts per recorded state of a train-world episode (:mod:`e2eplan.expert.perturb`):
+    the position kept, velocity, acceleration and yaw redrawn within the limits, labelled by one
+    expert step towards the same local goal; each verified one is a row with step = -1. 0: none."""
+    perturb_heading_deg: float = param(90.0, ge=0.0, le=180.0)
+    """A perturbed velocity's horizontal bearing lies within ± this (degrees) of the local goal's."""
+    perturb_climb_deg: float = param(20.0, ge=0.0, le=90.0)
+    """A perturbed velocity's elevation lies within ± this (degrees) of the horizontal."""
+    perturb_yaw_deg: float = param(30.0, ge=0.0, le=180.0)
+    """A perturbed start's yaw (its planning frame and camera heading) lies within ± this
+    (degrees) of the heading rule's (the new velocity's heading, else the goal direction)."""
     solver: ExpertSolverOptions = field(default_factory=ExpertSolverOptions)
     """Options of the corridor optimizer (penalty weights, tolerances, budgets)."""
 

@@ -1,8 +1,12 @@
 """The experts artifact (schema ``e2eplan/experts``, DESIGN §4): schema, writer and reader.
 
-Group ``/trajectories`` holds one row per recorded (verified) trajectory; group ``/summary``
-holds the counts of the run as attributes: ``attempted`` (replanning steps tried),
-``recorded``, ``failures`` (JSON: reason → count), ``episodes``, ``episodes_reached``.
+Group ``/trajectories`` holds one row per recorded (verified) trajectory: an episode's steps
+(``step`` ≥ 0, the attempt number) and, on train worlds, the expert's steps from perturbed starts
+at those states (``step`` = -1, :mod:`e2eplan.expert.perturb`); group ``/summary`` holds the
+counts of the run as attributes: ``attempted`` (replanning steps tried, perturbed starts
+included), ``recorded``, ``failures`` (JSON: reason → count), ``episodes``,
+``episodes_reached`` and ``perturbed`` (JSON: the perturbed starts' attempted, recorded,
+failures; absent in files written before it).
 Root attributes: ``pieces``, ``lam``, the limits (``limits`` JSON), ``rho``, ``drone_radius``,
 ``horizon``.
 """
@@ -64,7 +68,7 @@ class ExpertTable:
     episode: np.ndarray
     """(M,) episode number (global over the run)."""
     step: np.ndarray
-    """(M,) replanning step within the episode."""
+    """(M,) replanning step within the episode; -1 for a perturbed start's row."""
     points: np.ndarray
     """(M, Nλ, 3) constraint points (world)."""
     box_center: np.ndarray
@@ -144,6 +148,7 @@ def _summarize(f: h5py.File) -> dict[str, Any]:
         "failures": json.loads(s["failures"]),
         "episodes": int(s["episodes"]),
         "episodes_reached": int(s["episodes_reached"]),
+        "perturbed": json.loads(s["perturbed"]) if "perturbed" in s else None,
         "energy_mean": float(energy.mean()) if energy.size else None,
         "duration_mean_s": float(g["durations"][()].sum(1).mean()) if energy.size else None,
     }

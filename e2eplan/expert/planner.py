@@ -257,6 +257,8 @@ class EpisodeResult:
     """Replanning step (attempt number, failed attempts included) of each verified trajectory."""
     start_yaw: list[float] = field(default_factory=list)
     """Heading of the planning frame at each recorded step."""
+    local_goal: list[np.ndarray] = field(default_factory=list)
+    """(3,) local goal each recorded step planned towards (before pushing to free space)."""
     failures: Counter = field(default_factory=Counter)
     """Failed steps by reason (at most one: a failure ends the episode)."""
     attempted: int = 0
@@ -305,6 +307,7 @@ def run_episode(world: World, grid: OccupancyGrid, cfg: RecordExpertsConfig, set
         out.steps.append(step)
         out.step_index.append(attempt)
         out.start_yaw.append(heading_of(head[1], to_goal))
+        out.local_goal.append(np.asarray(local, dtype=np.float64).copy())
         if final:
             out.reached = True
             break

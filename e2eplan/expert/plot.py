@@ -42,12 +42,15 @@ def save_experts_png(experts_path: str | os.PathLike, worlds_path: str | os.Path
         colour = cmap(k % 20)
         for r in rows[table.episode[rows] == ep]:
             pts = sample_pieces(table.coeffs[r], table.durations[r], s).reshape(-1, 3)
+            if table.step[r] < 0:  # a perturbed start's trajectory: never flown
+                ax.plot(pts[:, 0], pts[:, 1], ":", color=colour, lw=0.5, alpha=0.5, zorder=3)
+                continue
             t = (np.cumsum(table.durations[r]) - table.durations[r])[:, None] + table.durations[r][:, None] * s[None]
             flown = t.reshape(-1) <= interval
             ax.plot(pts[flown, 0], pts[flown, 1], "-", color=colour, lw=1.6, zorder=4)
             ax.plot(pts[~flown, 0], pts[~flown, 1], "--", color=colour, lw=0.6, alpha=0.6, zorder=4)
             ax.plot(table.points[r, :, 0], table.points[r, :, 1], ".", color=colour, ms=1.5, zorder=4)
-        mine = rows[table.episode[rows] == ep]
+        mine = rows[(table.episode[rows] == ep) & (table.step[rows] >= 0)]
         first, last = mine[np.argmin(table.step[mine])], mine[np.argmax(table.step[mine])]
         start, goal = table.start_state[first, 0], table.goal[last]
         ax.plot([start[0]], [start[1]], "o", mfc="white", mec=colour, mew=1.6, ms=7, zorder=6,
@@ -55,7 +58,8 @@ def save_experts_png(experts_path: str | os.PathLike, worlds_path: str | os.Path
         ax.plot([goal[0]], [goal[1]], "*", color=colour, mec="black", mew=0.5, ms=11, zorder=6,
                 label="goal (last replan's local goal)" if k == 0 else None)
     ax.set_title(f"{rec.name} ({rec.split}): {len(rows)} expert trajectories, "
-                 f"{len(np.unique(table.episode[rows]))} episodes\nsolid: flown before the next replan; dashed: the rest")
+                 f"{len(np.unique(table.episode[rows]))} episodes\nsolid: flown before the next replan; dashed: the rest; "
+                 f"dotted: from perturbed starts")
     if len(rows):
         ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
     fig.tight_layout()

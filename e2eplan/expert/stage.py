@@ -3,7 +3,8 @@
 Work is sharded by (world, run of episodes); every episode draws from its own seed sequence
 (seed, world, episode) and each shard rebuilds its world's grid, so the artifact is byte-identical
 for any worker count, local pool or Dask cluster. Episodes are numbered globally as
-world_index · episodes_per_world + episode.
+world_index · episodes_per_world + episode. On train worlds each episode's rows are followed by
+its perturbed starts' rows (``record_experts.perturbed_per_state``, :mod:`e2eplan.expert.perturb`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from e2eplan.config import Params, stage_config
 from e2eplan.expert.config import RecordExpertsConfig
 from e2eplan.expert.grid import build_grid
 from e2eplan.expert.io import SPLIT_CODES, ExpertTable, write_experts
+from e2eplan.expert.perturb import PERTURBED_STEP, perturb_episode
 from e2eplan.expert.planner import PlannerSettings, run_episode
 from e2eplan.geometry import World
 from e2eplan.parallel import run_shards
@@ -52,6 +54,8 @@ class ShardResult:
     reached: int
     timings: dict[str, float] = field(default_factory=dict)
     """Seconds per phase (benchmark only; never written to the artifact)."""
+    perturbed: dict = field(default_factory=lambda: {"attempted": 0, "recorded": 0, "failures": {}})
+    """The perturbed starts' share of the counts: attempted, recorded, failures (reason → count)."""
 
 
 def settings_of(params: Params) -> PlannerSettings:
@@ -61,8 +65,32 @@ def settings_of(params: Params) -> PlannerSettings:
                            drone_radius=c.drone_radius, horizon=c.horizon)
 
 
+def _rows(steps: list, start_yaw: list[float], step_index: list[int], shard: Shard, episode: int) -> ExpertTable:
+    """Rows of one episode's verified steps (world frame)."""
+    m = len(steps)
+    return ExpertTable(
+        coeffs=np.stack([s.coeffs for s in steps]),
+        durations=np.stack([s.durations for s in steps]),
+        start_state=np.stack([s.head for s in steps]),
+        start_yaw=np.array(start_yaw, dtype=np.float64),
+        goal=np.stack([s.goal for s in steps]),
+        world=np.full(m, shard.world_index, np.int32),
+        split=np.full(m, shard.split, np.int8),
+        episode=np.full(m, episode, np.int32),
+        step=np.array(step_index, dtype=np.int32),
+        points=np.stack([s.points for s in steps]),
+        box_center=np.stack([s.box_center for s in steps]),
+        box_half=np.stack([s.box_half for s in steps]),
+        energy=np.array([s.energy for s in steps]),
+        cost=np.array([s.cost for s in steps]),
+    )
+
+
 def record_shard(shard: Shard) -> ShardResult:
-    """Fly the shard's episodes; deterministic in the shard's content."""
+    """Fly the shard's episodes; deterministic in the shard's content.
+
+    Each episode's rows come in step order, followed (train worlds only) by the rows of its
+    perturbed starts (:mod:`e2eplan.expert.perturb`, step = -1)."""
     import time
 
     cfg, st = shard.cfg, shard.settings
@@ -71,35 +99,30 @@ def record_shard(shard: Shard) -> ShardResult:
     t0 = time.perf_counter()
     grid = build_grid(world, cfg.resolution, st.drone_radius, cfg.grid_margin)
     timings["grid"] = time.perf_counter() - t0
-    tables, failures = [], Counter()
+    perturb = cfg.perturbed_per_state > 0 and shard.split == SPLIT_CODES["train"]
+    tables, failures, perturbed = [], Counter(), {"attempted": 0, "recorded": 0, "failures": Counter()}
     attempted = reached = 0
     for e in shard.episodes:
         ep = run_episode(world, grid, cfg, st, shard.world_index, e, timings)
         attempted += ep.attempted
         reached += int(ep.reached)
         failures.update(ep.failures)
-        m = len(ep.steps)
-        if m == 0:
-            continue
-        tables.append(ExpertTable(
-            coeffs=np.stack([s.coeffs for s in ep.steps]),
-            durations=np.stack([s.durations for s in ep.steps]),
-            start_state=np.stack([s.head for s in ep.steps]),
-            start_yaw=np.array(ep.start_yaw, dtype=np.float64),
-            goal=np.stack([s.goal for s in ep.steps]),
-            world=np.full(m, shard.world_index, np.int32),
-            split=np.full(m, shard.split, np.int8),
-            episode=np.full(m, shard.world_index * cfg.episodes_per_world + e, np.int32),
-            step=np.array(ep.step_index, dtype=np.int32),
-            points=np.stack([s.points for s in ep.steps]),
-            box_center=np.stack([s.box_center for s in ep.steps]),
-            box_half=np.stack([s.box_half for s in ep.steps]),
-            energy=np.array([s.energy for s in ep.steps]),
-            cost=np.array([s.cost for s in ep.steps]),
-        ))
+        number = shard.world_index * cfg.episodes_per_world + e
+        if ep.steps:
+            tables.append(_rows(ep.steps, ep.start_yaw, ep.step_index, shard, number))
+        if perturb and ep.steps:
+            extra = perturb_episode(world, grid, cfg, st, ep, shard.world_index, number, timings)
+            perturbed["attempted"] += extra.attempted
+            perturbed["recorded"] += len(extra.steps)
+            perturbed["failures"].update(extra.failures)
+            if extra.steps:
+                tables.append(_rows(extra.steps, extra.start_yaw, [PERTURBED_STEP] * len(extra.steps), shard, number))
+    attempted += perturbed["attempted"]
+    failures.update(perturbed["failures"])
     table = ExpertTable.concat(tables) if tables else ExpertTable.empty(st.pieces, st.lam)
     return ShardResult(table=table, failures=dict(failures), attempted=attempted,
-                       episodes=len(shard.episodes), reached=reached, timings=timings)
+                       episodes=len(shard.episodes), reached=reached, timings=timings,
+                       perturbed={**perturbed, "failures": dict(perturbed["failures"])})
 
 
 def _trajectories(result: ShardResult) -> int:
@@ -133,10 +156,15 @@ def record(params: Params, worlds: str | os.PathLike, *, workers: int = 1, sched
 
 def summarize(results: list[ShardResult]) -> dict:
     """The /summary counts of a run."""
-    failures = Counter()
+    failures, p_failures = Counter(), Counter()
     for r in results:
         failures.update(r.failures)
+        p_failures.update(r.perturbed["failures"])
+    perturbed = {"attempted": int(sum(r.perturbed["attempted"] for r in results)),
+                 "recorded": int(sum(r.perturbed["recorded"] for r in results)),
+                 "failures": {k: int(v) for k, v in sorted(p_failures.items())}}
     return {
+        "perturbed": perturbed,
         "attempted": int(sum(r.attempted for r in results)),
         "recorded": int(sum(len(r.table) for r in results)),
         "failures": {k: int(v) for k, v in sorted(failures.items())},

@@ -69,7 +69,7 @@ def test_summary_counts_and_episode_structure(experts_1, worlds_file, fast_param
     for m in range(len(table)):
         assert table.split[m] == codes[worlds[table.world[m]].split]
     for e in np.unique(table.episode):
-        rows = np.flatnonzero(table.episode == e)
+        rows = np.flatnonzero((table.episode == e) & (table.step >= 0))  # the episode's own steps
         assert table.step[rows[0]] == 0 and np.all(np.diff(table.step[rows]) >= 1)
         first = table.start_state[rows[0]]
         assert np.allclose(first[1:], 0.0)  # starts at rest
