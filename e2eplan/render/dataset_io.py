@@ -10,7 +10,8 @@ One sample per expert trajectory, in experts-row order (``expert[s] = s`` for a 
 - ``position`` (S, 3) and ``quaternion`` (S, 4, x y z w) of the camera body in the world: the
   start position and the *flatness* attitude of the start acceleration and yaw
   (:func:`e2eplan.frames.flatness_quaternion`), so the camera tilts as the real drone would;
-- ``world`` (S,) index into the worlds file's sorted names, ``expert`` (S,) row in experts.h5,
+- ``world`` (S,) index into the worlds file's sorted names, ``expert`` (S,) row in experts.h5
+  (:data:`NO_EXPERT_ROW` = -1 for a state labelled online by ``e2eplan aggregate``),
   ``split`` (S,) 0 train, 1 val, 2 test;
 - ``label_primitive`` (S,) the primitives file's ``assignment`` of the row;
   ``label_points`` (S, Nλ, 3) and ``label_box_center`` (S, Nλ, 3) planning frame
@@ -20,7 +21,7 @@ One sample per expert trajectory, in experts-row order (``expert[s] = s`` for a 
 Root attributes: the camera (``width``, ``height``, ``hfov_deg``, ``near``, ``far``, ``fx``,
 ``fy``, ``cx``, ``cy``), ``renderer``, ``pieces``, ``lam``, ``n_points``, ``horizon``, ``k``
 (primitives), ``samples``, ``attitude`` (``"flatness"``), ``frame`` (``"planning"``),
-``augmented`` (bool).
+``augmented`` (bool); an aggregated set adds ``source`` (``"aggregate"``) and ``round``.
 """
 
 from __future__ import annotations
@@ -36,6 +37,9 @@ from e2eplan.artifacts import DatasetSpec, Schema, dataset_problems, open_artifa
 from e2eplan.errors import ArtifactError
 from e2eplan.render.camera import MAX_DEPTH_MM, Camera, camera_from_attrs
 
+NO_EXPERT_ROW = -1
+"""``expert`` of a sample that is no row of an experts file: a state the learned planner visited,
+labelled by the expert online (``e2eplan aggregate``)."""
 DEPTH_SCALE = 0.001
 """Metres per unit of the stored uint16 depth (millimetres)."""
 CAMERA_ATTRS = ("width", "height", "hfov_deg", "near", "far", "fx", "fy", "cx", "cy")
@@ -110,10 +114,12 @@ def _validate(f: h5py.File) -> list[str]:
     split = f["split"][()]
     if split.size and not np.all(np.isin(split, (0, 1, 2))):
         problems.append("split has codes other than 0, 1, 2")
-    for name in ("world", "expert"):
-        idx = f[name][()]
-        if idx.size and idx.min() < 0:
-            problems.append(f"{name} has negative indices")
+    idx = f["world"][()]
+    if idx.size and idx.min() < 0:
+        problems.append("world has negative indices")
+    idx = f["expert"][()]
+    if idx.size and idx.min() < NO_EXPERT_ROW:
+        problems.append(f"expert has indices below {NO_EXPERT_ROW}")
     lab = f["label_primitive"][()]
     k = int(f.attrs["k"])
     if lab.size and (lab.min() < 0 or lab.max() >= k):
@@ -178,7 +184,7 @@ class DepthDataset:
     world: np.ndarray
     """(S,) world index (sorted names of the worlds file)."""
     expert: np.ndarray
-    """(S,) row in experts.h5."""
+    """(S,) row in experts.h5 (-1: labelled online by aggregate)."""
     split: np.ndarray
     """(S,) 0 train, 1 val, 2 test."""
     label_primitive: np.ndarray

@@ -212,20 +212,46 @@ def main(
     quiet: bool = False,
 ) -> Path:
     """Render one depth image per expert trajectory and write the dataset to ``out``."""
-    cfg: RenderDatasetConfig = params.render_dataset
-    cam: Camera = params.common.camera
     n_worlds = _count_worlds(worlds)
     table, expert_attrs = read_experts(experts)
     lib = read_primitives(primitives)
     check_inputs(params, worlds, experts, primitives, table, expert_attrs, lib, n_worlds)
     data = sample_labels(table, lib.assignment)
-    S, H, W = len(table), cam.height, cam.width
+    inputs = {"worlds": worlds, "experts": experts, "primitives": primitives}
+    return write_samples(params, out, data, worlds, k=lib.k, inputs=inputs,
+                         config=stage_config(params, "common", "render_dataset"),
+                         workers=workers, scheduler=scheduler, quiet=quiet)
 
-    chunk = min(cfg.chunk_images, S)
+
+def write_samples(
+    params: Params,
+    out: str | os.PathLike,
+    data: dict[str, np.ndarray],
+    worlds: str | os.PathLike,
+    *,
+    k: int,
+    inputs: dict[str, str | os.PathLike],
+    config: dict,
+    workers: int = 1,
+    scheduler: str | None = None,
+    quiet: bool = False,
+    description: str = "render-dataset",
+    attrs: dict | None = None,
+) -> Path:
+    """Render the depth image of every sample of ``data`` and write the dataset artifact ``out``.
+
+    ``data`` holds every non-image dataset of the schema (:func:`sample_labels`): the camera sits
+    at ``position`` with attitude ``quaternion`` in world ``world``; sample s's augmentation
+    draws from (render_dataset.seed, s). The renderer, chunks, compression and augmentation are
+    ``params.render_dataset``'s, the camera ``params.common.camera``; ``k`` is the library's
+    size, ``attrs`` extra root attributes. The shared writer of render-dataset and aggregate."""
+    cfg: RenderDatasetConfig = params.render_dataset
+    cam: Camera = params.common.camera
+    S, H, W = len(data["world"]), cam.height, cam.width
+    chunk = max(1, min(cfg.chunk_images, S))
     block = max(chunk, (cfg.block_images + chunk - 1) // chunk * chunk)  # a whole number of chunks
     out = Path(out)
-    inputs = {"worlds": worlds, "experts": experts, "primitives": primitives}
-    with write_artifact(out, DATASET_SCHEMA, config=stage_config(params, "common", "render_dataset"), inputs=inputs) as f:
+    with write_artifact(out, DATASET_SCHEMA, config=config, inputs=inputs) as f:
         depth = f.create_dataset(
             "depth",
             shape=(S, H, W),
@@ -240,7 +266,7 @@ def main(
         n_blocks = (S + block - 1) // block
         for b, start in enumerate(range(0, S, block)):
             rows = np.arange(start, min(start + block, S))
-            plan = plan_tasks(rows, table.world, cfg.shard_images)
+            plan = plan_tasks(rows, data["world"], cfg.shard_images)
             tasks = [
                 RenderTask(
                     worlds_path=str(worlds), world_index=w, camera=cam, renderer=cfg.renderer, rows=r,
@@ -249,7 +275,7 @@ def main(
                 )
                 for w, r in plan
             ]
-            desc = "render-dataset" if n_blocks == 1 else f"render-dataset {b + 1}/{n_blocks}"
+            desc = description if n_blocks == 1 else f"{description} {b + 1}/{n_blocks}"
             images = run_shards(
                 render_task, tasks, workers=workers, scheduler=scheduler, description=desc,
                 unit="images", count=len, quiet=quiet,
@@ -267,9 +293,11 @@ def main(
         f.attrs["lam"] = np.int64(params.common.lam)
         f.attrs["n_points"] = np.int64(params.common.pieces * params.common.lam)
         f.attrs["horizon"] = float(params.common.horizon)
-        f.attrs["k"] = np.int64(lib.k)
+        f.attrs["k"] = np.int64(k)
         f.attrs["samples"] = np.int64(S)
         f.attrs["attitude"] = "flatness"
         f.attrs["frame"] = "planning"
         f.attrs["augmented"] = bool(cfg.augment)
+        for key, value in sorted((attrs or {}).items()):
+            f.attrs[key] = value
     return out
