@@ -15,8 +15,8 @@ train:
     epochs: 4
     batch: 32
 bench:
-  # 2 test worlds x 8 episodes x 3 planners + a sweep of 3 seeds x 3 more speeds x 2 planners:
-  # ~860 episode-seconds measured from tiny and default-world runs under load (classical ~14 s,
-  # learned <= 8 s an episode) -> ~8 min with --workers 2, the ablation (611 samples) < 1 min.
-  episodes_per_world: 8
-  sweep_episodes_per_world: 3
+  # 4 test worlds x 12 episodes x 3 planners (48 each) + a sweep of 4 seeds x 4 worlds (16 a point) x 3 more
+  # speeds x 2 planners: 240 episodes, ~2,500 episode-seconds at ~14 s a classical and <= 8 s a learned
+  # episode -> ~21 min with --workers 2; the latency calibration ~1 min, the ablation < 1 min.
+  episodes_per_world: 12
+  sweep_episodes_per_world: 4

@@ -30,3 +30,4 @@ bench:
   episodes_per_world: 2
   sweep_episodes_per_world: 1
   time_limit: 20.0
+  latency_calls: 20

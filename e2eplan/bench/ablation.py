@@ -3,9 +3,10 @@
 Each model plans the way it flies (:class:`~e2eplan.model.planner.LearnedPlanner`, ``top_k``
 corridors optimised in one batch, the lowest-cost feasible one chosen; the two models differ in
 training only). Per sample: the chosen cubes, the optimised trajectory, ``converged`` (the
-planner's ``ok``), ``safe`` (all Nλ cubes clear of the obstacles inflated by the drone radius:
-:func:`e2eplan.geometry.boxes.boxes_intersect`, exact for columns and the bounds, conservative by
-≤ 1 mm for rings) and the energy ∫‖jerk‖² dt. The table (:func:`e2eplan.bench.metrics.ablation_metrics`)
+planner's ``ok``), ``safe`` (all Nλ cubes valid — finite, half side at least the network's floor
+``h_min``, so a broken network's degenerate cubes never count — and clear of the obstacles inflated
+by the drone radius: :func:`e2eplan.geometry.boxes.boxes_intersect`, exact for columns and the
+bounds, conservative by ≤ 1 mm for rings) and the energy ∫‖jerk‖² dt. The table (:func:`e2eplan.bench.metrics.ablation_metrics`)
 is computed from the written file alone.
 """
 
@@ -28,15 +29,28 @@ def split_test_rows(split: np.ndarray, max_samples: int) -> np.ndarray:
     return rows
 
 
+HALF_RTOL = 1e-6
+"""Relative slack of the half-side floor (the network's float32 h_min + … rounds to it)."""
+
+
+def cubes_valid(centers_plan: np.ndarray, half: np.ndarray, h_min: float) -> bool:
+    """Whether the cubes (centres (Nλ, 3), half sides (Nλ,)) are ones the network can output: all
+    finite, every half side ≥ ``h_min`` (the corridor head's floor)."""
+    c, h = np.asarray(centers_plan, dtype=np.float64), np.asarray(half, dtype=np.float64)
+    return bool(c.size and h.size and np.all(np.isfinite(c)) and np.all(np.isfinite(h))
+                and np.all(h >= float(h_min) * (1.0 - HALF_RTOL)))
+
+
 def cubes_safe(world: World, position: np.ndarray, yaw: float, centers_plan: np.ndarray, half: np.ndarray,
-               drone_radius: float) -> bool:
+               drone_radius: float, h_min: float = 0.0) -> bool:
     """Whether every cube (Nλ,) — centres (Nλ, 3) planning frame at (position, yaw), half sides (Nλ,),
-    axis-aligned in the planning frame — keeps clear of every obstacle inflated by ``drone_radius``
-    (ground and ceiling included). The cubes are tested in the local obstacle frame (the world's
-    obstacles rotated by −yaw about the frame's origin), where they are axis-aligned."""
+    axis-aligned in the planning frame — is valid (:func:`cubes_valid` with the floor ``h_min``) and
+    keeps clear of every obstacle inflated by ``drone_radius`` (ground and ceiling included). The
+    cubes are tested in the local obstacle frame (the world's obstacles rotated by −yaw about the
+    frame's origin), where they are axis-aligned."""
     from e2eplan.train.data import local_obstacles
 
-    if not (np.all(np.isfinite(centers_plan)) and np.all(np.isfinite(half))):
+    if not cubes_valid(centers_plan, half, h_min):
         return False
     local = local_obstacles(world, position, float(yaw), np.inf)
     c = np.asarray(centers_plan, dtype=np.float64).copy()
@@ -50,6 +64,7 @@ def predict(planner, depth_m: np.ndarray, velocity: np.ndarray, acceleration: np
     """One model over S samples: depth (S, H, W) m; velocity, acceleration, goal (S, 3) planning frame."""
     S = depth_m.shape[0]
     N, n_pts = planner.pieces, planner.net.arch.n_points
+    h_min = float(planner.net.arch.network.h_min)
     out = ModelPredictions(cube_center=np.zeros((S, n_pts, 3)), cube_half=np.zeros((S, n_pts)),
                            coeffs=np.zeros((S, N, 6, 3)), durations=np.zeros((S, N)), converged=np.zeros(S, bool),
                            safe=np.zeros(S, bool), energy=np.full(S, np.nan), objective=np.full(S, np.nan),
@@ -63,7 +78,8 @@ def predict(planner, depth_m: np.ndarray, velocity: np.ndarray, acceleration: np
         if res.ok:
             out.energy[s] = float(res.energy)
             out.objective[s] = float(res.energy) + planner.rho * float(np.sum(res.durations))
-        out.safe[s] = cubes_safe(worlds[int(world_index[s])], position[s], float(yaw[s]), res.cube_center, res.cube_half, drone_radius)
+        out.safe[s] = cubes_safe(worlds[int(world_index[s])], position[s], float(yaw[s]), res.cube_center, res.cube_half,
+                                 drone_radius, h_min)
     return out
 
 

@@ -3,23 +3,14 @@
 Episodes are the same for every planner: :func:`e2eplan.sim.loop.fly` draws the start, the goal
 and the camera noise from (``sim.seed``, episode seed) alone. One shard is one episode
 (:func:`run_episode`, a module-level function run by :func:`e2eplan.parallel.run_shards`), and it
-depends on its task only, so the rollouts do not depend on ``--workers`` or ``--scheduler`` (their
-wall-clock latencies aside). Each worker runs torch on one thread.
+depends on its task only, so the rollouts do not depend on ``--workers`` or ``--scheduler`` (with
+``bench.latency = fixed``; their wall-clock latencies aside). Each worker runs torch on one thread.
 
-**Where a contact or near miss comes from** (:func:`attribute`). The event is the last logged
-sample for a contact, the logged sample of least clearance for a near miss (an episode without
-contact whose minimum clearance is below ``bench.near_miss``, by default the planners' margin
-``common.drone_radius``). At the event's time t:
-
-- ``late``: the vehicle was not flying a fresh plan: the newest replans had failed and it flew a
-  kept trajectory or a stopping one (or none had succeeded yet), or the plan it flew took longer
-  than one replanning period to compute (on a vehicle it would have arrived late; the simulation
-  stops time during a call);
-- otherwise the tracked reference's clearance at t decides: at least ``common.drone_radius`` →
-  ``tracking`` (the plan kept its margin, the body did not follow it); below it the plan was at
-  fault: for a learned planner ``left_cubes`` when the reference lay outside all of the plan's
-  cubes by more than ``bench.leave_tol``, else ``unsafe_cubes`` (the network's cubes let it near an
-  obstacle); for the classical planner (whose corridor is not recorded) ``unsafe_plan``.
+Every task carries its objective and its latency: the speed limit, the time weight ρ (``common.rho``
+for the main episodes, the sweep point's for the sweep, :func:`e2eplan.bench.config.sweep_rho_at`)
+and ``sim.latency`` / ``sim.latency_ms`` (the planner's calibrated figure). Both planners of a
+sweep point fly the same objective. Each episode's contact or near miss, and its timeout or stall,
+is attributed (:mod:`e2eplan.bench.attribution`).
 """
 
 from __future__ import annotations
@@ -31,8 +22,9 @@ from functools import lru_cache
 
 import numpy as np
 
+from e2eplan.bench.attribution import attribute, attribute_end
+from e2eplan.bench.config import sweep_rho_at
 from e2eplan.bench.io import Episode
-from e2eplan.frames import world_to_planning
 from e2eplan.geometry import World, signed_distance
 from e2eplan.sim.loop import Rollout
 from e2eplan.sim.planners.base import PlannerKind
@@ -58,21 +50,36 @@ class EpisodeTask:
     """Part of the speed sweep only."""
     params: object
     """The resolved :class:`e2eplan.config.Params`."""
+    rho: float | None = None
+    """Time weight ρ of the objective (None: ``common.rho``)."""
+    latency: str = "none"
+    """``sim.latency`` of the episode."""
+    latency_ms: float = 0.0
+    """``sim.latency_ms`` of the episode (the planner's fixed figure)."""
 
 
-def episode_tasks(params, worlds: str, test_worlds: list[str], models: dict[str, str]) -> list[EpisodeTask]:
-    """Main episodes (every planner × test world × seed at ``common.limits.v_max``), then the sweep's
-    (sweep planners × speed limits other than v_max × world × the first seeds)."""
+def episode_tasks(params, worlds: str, test_worlds: list[str], models: dict[str, str],
+                  latency_ms: dict[str, float] | None = None) -> list[EpisodeTask]:
+    """Main episodes (every planner × test world × seed at ``common.limits.v_max`` and ``common.rho``),
+    then the sweep's (sweep planners × speed limits × world × the first seeds, each point at its ρ),
+    except the sweep point that is the main episodes' (same limit and ρ, enough seeds).
+    ``latency_ms``: planner → fixed latency (ms) of ``bench.latency = fixed``."""
     b = params.bench
-    v0 = float(params.common.limits.v_max)
-    tasks = [EpisodeTask(str(worlds), w, p, models.get(p), s, v0, False, params)
-             for p in b.planners for w in test_worlds for s in range(b.episodes_per_world)]
+    v0, rho0 = float(params.common.limits.v_max), float(params.common.rho)
+    lat = dict(latency_ms or {})
+
+    def task(w, p, s, v, sweep, rho):
+        return EpisodeTask(str(worlds), w, p, models.get(p), s, float(v), sweep, params, float(rho), b.latency,
+                           float(lat.get(p, 0.0)))
+
+    tasks = [task(w, p, s, v0, False, rho0) for p in b.planners for w in test_worlds for s in range(b.episodes_per_world)]
     for p in b.sweep_planners:
         for v in b.speed_limits:
-            if np.isclose(v, v0) and p in b.planners and b.sweep_episodes_per_world <= b.episodes_per_world:
+            rho = sweep_rho_at(b, v, rho0, v0)
+            if (np.isclose(v, v0) and np.isclose(rho, rho0) and p in b.planners
+                    and b.sweep_episodes_per_world <= b.episodes_per_world):
                 continue  # the main episodes serve
-            tasks += [EpisodeTask(str(worlds), w, p, models.get(p), s, float(v), True, params)
-                      for w in test_worlds for s in range(b.sweep_episodes_per_world)]
+            tasks += [task(w, p, s, v, True, rho) for w in test_worlds for s in range(b.sweep_episodes_per_world)]
     return tasks
 
 
@@ -83,25 +90,56 @@ def _worlds(path: str, mtime_ns: int) -> dict[str, World]:
     return {r.name: r.world for r in read_worlds(path)}
 
 
-def params_at_speed(params, v_max: float):
-    """``params`` with the speed limit replaced (and ``bench.time_limit`` applied to the sim)."""
+def world_of(path: str, name: str) -> World:
+    """A world of a worlds file by name (the file read once per process and modification time)."""
+    return _worlds(path, os.stat(path).st_mtime_ns)[name]
+
+
+def params_at_speed(params, v_max: float, *, rho: float | None = None, latency: str | None = None,
+                    latency_ms: float | None = None):
+    """``params`` with the speed limit replaced, ``common.rho`` replaced by ``rho`` (when given),
+    ``sim.latency`` / ``sim.latency_ms`` set (when given) and ``bench.time_limit`` applied to the sim."""
     c = params.common
-    common = dataclasses.replace(c, limits=dataclasses.replace(c.limits, v_max=float(v_max)))
+    common = dataclasses.replace(c, limits=dataclasses.replace(c.limits, v_max=float(v_max)),
+                                 rho=float(c.rho if rho is None else rho))
     sim = params.sim if params.bench.time_limit <= 0 else dataclasses.replace(params.sim, time_limit=params.bench.time_limit)
+    if latency is not None:
+        sim = dataclasses.replace(sim, latency=latency)
+    if latency_ms is not None:
+        sim = dataclasses.replace(sim, latency_ms=float(latency_ms))
     return dataclasses.replace(params, common=common, sim=sim)
 
 
+def task_params(task: EpisodeTask):
+    """The resolved params of a task: its speed limit, ρ and latency."""
+    return params_at_speed(task.params, task.speed_limit, rho=task.rho, latency=task.latency, latency_ms=task.latency_ms)
+
+
 def make_planner(task: EpisodeTask):
-    """The planner of a task at its speed limit."""
+    """The planner of a task at its speed limit and ρ."""
     from e2eplan.sim.stage import make_planner as sim_planner
 
-    p = params_at_speed(task.params, task.speed_limit)
+    p = task_params(task)
     kind = PlannerKind(task.planner)
     if kind is PlannerKind.CLASSICAL:
         return sim_planner(kind, p)
     from e2eplan.sim.planners.learned import learned_planner
 
-    return learned_planner(kind, p, task.model, v_max=task.speed_limit)
+    planner = learned_planner(kind, p, task.model, v_max=task.speed_limit)
+    set_rho(planner, p.common.rho)
+    return planner
+
+
+def set_rho(planner, rho: float) -> None:
+    """Give a learned sim planner the time weight ``rho``: the optimiser's (``LearnedPlanner.rho``,
+    read at every call) and the adapter's (the objective it reports). The model loader takes ρ from
+    the model file's config, the objective the model was trained with; the sweep flies each point's
+    own (TODO(lead): a ``rho=`` argument of ``learned_planner`` / ``load_learned`` would replace this)."""
+    inner = getattr(planner, "planner", None)
+    if inner is None or not hasattr(inner, "rho") or not hasattr(planner, "rho"):
+        raise TypeError(f"{type(planner).__name__}: not a learned sim planner with a ρ to set")
+    inner.rho = float(rho)
+    planner.rho = float(rho)
 
 
 _WARM: set[tuple[str, str | None]] = set()
@@ -126,8 +164,23 @@ def warm_up(planner, world: World, params, key: tuple[str, str | None]) -> None:
     _WARM.add(key)
 
 
+def speed_summary(world: World, r: Rollout, *, open_clearance: float, edge: float) -> tuple[float, float]:
+    """(max speed, mean speed on open stretches) of a rollout, m/s. Open: logged samples whose clearance
+    to the obstacles (ground and ceiling excluded) exceeds ``open_clearance`` and that are farther
+    than ``edge`` from the start and from the goal (the speed-up and the arrival are not cruise);
+    NaN when there are none."""
+    if r.position.shape[0] == 0:
+        return float("nan"), float("nan")
+    speed = np.linalg.norm(r.velocity, axis=1)
+    clear = signed_distance(world, r.position, bounds=False)
+    far = (np.linalg.norm(r.position - np.asarray(r.start)[None], axis=1) > edge) & \
+          (np.linalg.norm(r.position - np.asarray(r.goal)[None], axis=1) > edge)
+    sel = (clear > open_clearance) & far
+    return float(speed.max()), float(speed[sel].mean()) if sel.any() else float("nan")
+
+
 def run_episode(task: EpisodeTask) -> Episode:
-    """Fly one task's episode and attribute its contact or near miss (shard function)."""
+    """Fly one task's episode and attribute its contact or near miss and its timeout (shard function)."""
     import time
 
     import torch
@@ -135,8 +188,8 @@ def run_episode(task: EpisodeTask) -> Episode:
     from e2eplan.sim.loop import fly, fly_settings
 
     torch.set_num_threads(1)
-    world = _worlds(task.worlds, os.stat(task.worlds).st_mtime_ns)[task.world]
-    params = params_at_speed(task.params, task.speed_limit)
+    world = world_of(task.worlds, task.world)
+    params = task_params(task)
     planner = make_planner(task)
     warm_up(planner, world, params, (task.planner, task.model))
     t0 = time.perf_counter()
@@ -145,41 +198,12 @@ def run_episode(task: EpisodeTask) -> Episode:
     b = params.bench
     near = params.common.drone_radius if b.near_miss < 0 else b.near_miss
     event, t_event, cause = attribute(world, rollout, calls, margin=params.common.drone_radius, near_miss=near,
-                                      replan_period_ms=1e3 / params.sim.replan_rate, leave_tol=b.leave_tol)
+                                      replan_period_ms=1e3 / params.sim.replan_rate, leave_tol=b.leave_tol,
+                                      latency=task.latency, fixed_ms=task.latency_ms)
+    end_cause = attribute_end(rollout, window=params.sim.stall_time, near=params.common.horizon)
+    v_top, v_open = speed_summary(world, rollout, open_clearance=b.open_clearance, edge=0.5 * params.common.horizon)
     return Episode(rollout=rollout, speed_limit=task.speed_limit, sweep=task.sweep, calls=calls, event=event,
-                   event_time=t_event, cause=cause, wall_s=time.perf_counter() - t0)
+                   event_time=t_event, cause=cause, wall_s=time.perf_counter() - t0, end_cause=end_cause,
+                   rho=float(params.common.rho), latency=task.latency, latency_fixed_ms=float(task.latency_ms),
+                   max_speed=v_top, open_speed=v_open)
 
-
-def cube_excess(points_plan: np.ndarray, centers: np.ndarray, half: np.ndarray) -> np.ndarray:
-    """(..., Nλ) ∞-norm distance (m) by which each point (..., Nλ, 3) lies outside its own cube
-    (centres (..., Nλ, 3), half sides (..., Nλ)); ≤ 0 inside."""
-    return np.max(np.abs(np.asarray(points_plan) - np.asarray(centers)), axis=-1) - np.asarray(half)
-
-
-def attribute(world: World, r: Rollout, calls: dict[str, np.ndarray], *, margin: float, near_miss: float,
-              replan_period_ms: float, leave_tol: float) -> tuple[str, float, str]:
-    """(event, time, cause) of an episode (see the module docstring); ('', nan, '') without event."""
-    if r.position.shape[0] == 0:
-        return ("contact", 0.0, "late") if r.collided else ("", float("nan"), "")
-    if r.collided:
-        event, k = "contact", r.position.shape[0] - 1
-    elif r.min_clearance < near_miss:
-        event = "near_miss"
-        k = int(np.argmin(signed_distance(world, r.position, bounds=True)))
-    else:
-        return "", float("nan"), ""
-    t = float(r.time[k])
-    rows = np.flatnonzero(r.plan_time <= t + 1e-9)
-    if rows.size == 0:
-        return event, t, "late"
-    j = int(rows[-1])
-    if r.plan_action[j] != "new" or r.plan_latency_ms[j] > replan_period_ms:
-        return event, t, "late"
-    ref = r.reference[k]
-    if float(signed_distance(world, ref[None], bounds=True)[0]) >= margin:
-        return event, t, "tracking"
-    if not calls:
-        return event, t, "unsafe_plan"
-    p_plan = world_to_planning(ref[None], calls["frame_position"][j], calls["frame_yaw"][j])[0]
-    excess = np.max(np.abs(p_plan[None] - calls["cube_center"][j]), axis=-1) - calls["cube_half"][j]
-    return event, t, "left_cubes" if float(excess.min()) > leave_tol else "unsafe_cubes"

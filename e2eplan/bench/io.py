@@ -14,17 +14,24 @@ wall-clock time: the file is byte-identical for the same inputs.
 the datasets of schema ``e2eplan/rollout`` (DESIGN §12; same names, the extras of
 :mod:`e2eplan.sim.io` included) and its root attributes as the group's attributes, plus
 ``speed_limit`` (m/s), ``sweep`` (bool: flown for the speed sweep only), ``event`` ('contact',
-'near_miss' or ''), ``event_time`` (s), ``cause`` (one of :data:`CAUSES` or ''); for the learned
+'near_miss' or ''), ``event_time`` (s), ``cause`` (one of :data:`CAUSES` or ''), ``end_cause`` (one
+of :data:`END_CAUSES` for a timeout or stall, else ''), ``rho`` (the episode's time weight),
+``latency`` and ``latency_fixed_ms`` (how latency entered the loop, ``sim.latency``/``latency_ms``),
+``max_speed`` and ``open_speed`` (m/s: the largest logged speed, the mean speed on open stretches,
+:func:`e2eplan.bench.closed_loop.speed_summary`; NaN when it had none); for the learned
 planners, ``plans/cube_center`` (P, Nλ, 3), ``plans/cube_half`` (P, Nλ) (the chosen corridor,
 planning frame), ``plans/frame_position`` (P, 3), ``plans/frame_yaw`` (P,) (each call's planning
 frame), ``plans/primitive`` (P,). Root table (one row per episode, in group order): ``planner``,
-``world`` (strings), ``seed``, ``speed_limit``, ``sweep``, ``reached``, ``collided``. Latencies are
+``world`` (strings), ``seed``, ``speed_limit``, ``sweep``, ``reached``, ``collided``; root attribute
+``latency_calibration`` (JSON: per planner the calibrated fixed latency and how it was measured,
+:mod:`e2eplan.bench.calibrate`). Latencies are
 wall-clock, so two runs differ there (and in the content hash) only, as in ``wall_s``
 (the episode's wall-clock seconds).
 """
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,14 +42,12 @@ import numpy as np
 
 from e2eplan.artifacts import DatasetSpec, Schema, open_artifact, register_schema, write_artifact, write_dataset
 from e2eplan.errors import ArtifactError
+from e2eplan.bench.attribution import CAUSES, END_CAUSES  # noqa: F401  (re-exported)
 from e2eplan.sim.io import read_rollout_group, write_rollout_group
 from e2eplan.sim.loop import Rollout
 
 MODELS = ("imitation", "joint")
 """The ablation's groups: the imitation (w/o Opt.) and the joint (w/ Opt.) model."""
-
-CAUSES = ("unsafe_cubes", "left_cubes", "unsafe_plan", "tracking", "late")
-"""Which part failed at a contact or near miss (see :mod:`e2eplan.bench.closed_loop`)."""
 
 EVENTS = ("contact", "near_miss")
 """What an episode's ``event`` can be (besides '')."""
@@ -192,6 +197,18 @@ class Episode:
     """One of :data:`CAUSES` for an event, else ''."""
     wall_s: float = float("nan")
     """Wall-clock seconds the episode took (physics, rendering, planning; for cost estimates)."""
+    end_cause: str = ""
+    """One of :data:`END_CAUSES` for a timeout or stall, else ''."""
+    rho: float = float("nan")
+    """The time weight ρ of the planners' objective in this episode."""
+    latency: str = "none"
+    """``sim.latency`` of the episode: 'none', 'fixed' or 'measured'."""
+    latency_fixed_ms: float = 0.0
+    """``sim.latency_ms`` of the episode (the planner's calibrated figure for 'fixed')."""
+    max_speed: float = float("nan")
+    """Largest logged speed, m/s."""
+    open_speed: float = float("nan")
+    """Mean logged speed on open stretches (m/s; NaN when none)."""
 
 
 ROLLOUT_ATTRS = ("world", "planner", "seed", "start", "goal", "reached", "collided", "flight_time", "min_clearance",
@@ -235,7 +252,8 @@ def _strings(values) -> np.ndarray:
     return np.array([str(v) for v in values], dtype=h5py.string_dtype()).reshape(-1)
 
 
-def write_rollouts(path: str | os.PathLike, episodes: list[Episode], *, body_radius: float, config: dict, inputs: dict) -> Path:
+def write_rollouts(path: str | os.PathLike, episodes: list[Episode], *, body_radius: float, config: dict, inputs: dict,
+                   latency_calibration: dict | None = None) -> Path:
     with write_artifact(path, ROLLOUTS_SCHEMA, config=config, inputs=inputs) as f:
         eg = f.create_group("episodes")
         for i, ep in enumerate(episodes):
@@ -249,6 +267,9 @@ def write_rollouts(path: str | os.PathLike, episodes: list[Episode], *, body_rad
             a["speed_limit"], a["sweep"] = float(ep.speed_limit), bool(ep.sweep)
             a["event"], a["event_time"], a["cause"] = ep.event, float(ep.event_time), ep.cause
             a["wall_s"] = float(ep.wall_s)
+            a["end_cause"], a["rho"] = ep.end_cause, float(ep.rho)
+            a["latency"], a["latency_fixed_ms"] = ep.latency, float(ep.latency_fixed_ms)
+            a["max_speed"], a["open_speed"] = float(ep.max_speed), float(ep.open_speed)
         write_dataset(f, "planner", _strings(e.rollout.planner for e in episodes))
         write_dataset(f, "world", _strings(e.rollout.world for e in episodes))
         write_dataset(f, "seed", np.array([e.rollout.seed for e in episodes], dtype=np.int64))
@@ -257,6 +278,7 @@ def write_rollouts(path: str | os.PathLike, episodes: list[Episode], *, body_rad
         write_dataset(f, "reached", np.array([e.rollout.reached for e in episodes], dtype=bool))
         write_dataset(f, "collided", np.array([e.rollout.collided for e in episodes], dtype=bool))
         f.attrs["body_radius"] = float(body_radius)
+        f.attrs["latency_calibration"] = json.dumps(latency_calibration or {}, sort_keys=True)
     return Path(path)
 
 
@@ -267,7 +289,10 @@ def _read_episode(g: h5py.Group) -> Episode:
     calls = {n: pg[n][()] for n in CALL_NAMES if n in pg}
     return Episode(rollout=r, speed_limit=float(a["speed_limit"]), sweep=bool(a["sweep"]), calls=calls,
                    event=str(a["event"]), event_time=float(a["event_time"]), cause=str(a["cause"]),
-                   wall_s=float(a.get("wall_s", np.nan)))
+                   wall_s=float(a.get("wall_s", np.nan)), end_cause=str(a.get("end_cause", "")),
+                   rho=float(a.get("rho", np.nan)), latency=str(a.get("latency", "none")),
+                   latency_fixed_ms=float(a.get("latency_fixed_ms", 0.0)), max_speed=float(a.get("max_speed", np.nan)),
+                   open_speed=float(a.get("open_speed", np.nan)))
 
 
 def read_rollouts(path: str | os.PathLike) -> list[Episode]:
@@ -277,3 +302,16 @@ def read_rollouts(path: str | os.PathLike) -> list[Episode]:
         if problems:
             raise ArtifactError(f"{path}: {problems[0]}")
         return [_read_episode(f["episodes"][k]) for k in sorted(f["episodes"])]
+
+
+def read_latency_calibration(path: str | os.PathLike) -> dict:
+    """The ``latency_calibration`` record of a rollouts file ({} when absent or unreadable)."""
+    with open_artifact(path, ROLLOUTS_SCHEMA) as f:
+        raw = f.attrs.get("latency_calibration", "{}")
+    try:
+        out = json.loads(raw.decode() if isinstance(raw, bytes) else str(raw))
+    except ValueError:
+        raise ArtifactError(f"{path}: attribute latency_calibration is not JSON") from None
+    if not isinstance(out, dict):
+        raise ArtifactError(f"{path}: attribute latency_calibration is not a JSON object")
+    return out

@@ -61,11 +61,12 @@ def save_paths_png(episodes: list[Episode], worlds: dict, png: str | os.PathLike
 
 
 def save_latency_png(episodes: list[Episode], png: str | os.PathLike) -> Path:
-    """Left: histogram of each planner's per-replan latency (log scale); right: its mean per part."""
+    """Left: histogram of each planner's per-replan latency (log scale), a dashed line at the fixed
+    latency it flew with; middle: the learned planners' gate part alone; right: the mean per part."""
     plt = _plt()
     main = _main(episodes)
     planners = list(dict.fromkeys(e.rollout.planner for e in main))
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=100)
+    fig, (ax, axg, ax2) = plt.subplots(1, 3, figsize=(15, 4.2), dpi=100)
     lat = {p: np.concatenate([e.rollout.plan_latency_ms for e in main if e.rollout.planner == p]) for p in planners}
     pos = [v[v > 0] for v in lat.values() if v.size]
     if pos and np.concatenate(pos).size:
@@ -74,10 +75,25 @@ def save_latency_png(episodes: list[Episode], png: str | os.PathLike) -> Path:
         for p, v in lat.items():
             if v.size:
                 ax.hist(v[v > 0], bins=bins, alpha=0.55, color=COLORS.get(p), label=f"{p} (p50 {np.percentile(v, 50):.1f} ms)")
+                fixed = [e.latency_fixed_ms for e in main if e.rollout.planner == p and e.latency == "fixed"]
+                if fixed:
+                    ax.axvline(max(fixed[0], 1e-2), color=COLORS.get(p), ls="--", lw=1.2)
         ax.set_xscale("log")
         ax.legend(fontsize=8)
-    ax.set_xlabel("latency per replan, depth in → trajectory out (ms)")
+    ax.set_xlabel("latency per replan, depth in → trajectory out (ms; dashed: fixed latency in the loop)")
     ax.set_ylabel("replans")
+    drawn = False
+    for p in planners:
+        g = [e.rollout.plan_parts_ms["gate"] for e in main if e.rollout.planner == p and "gate" in e.rollout.plan_parts_ms]
+        v = np.concatenate(g) if g else np.zeros(0)
+        if v.size:
+            axg.hist(v, bins=30, alpha=0.55, color=COLORS.get(p), label=f"{p} (p50 {np.percentile(v, 50):.2f} ms)")
+            drawn = True
+    if drawn:
+        axg.legend(fontsize=8)
+    else:
+        axg.text(0.5, 0.5, "no gate part in this run", ha="center", va="center", transform=axg.transAxes)
+    axg.set_xlabel("gate part of each learned replan (ms)")
     for i, p in enumerate(planners):
         eps = [e for e in main if e.rollout.planner == p]
         parts = sorted({k for e in eps for k in e.rollout.plan_parts_ms})
@@ -97,21 +113,40 @@ def save_latency_png(episodes: list[Episode], png: str | os.PathLike) -> Path:
 
 
 def save_speed_png(sweep: dict, png: str | os.PathLike) -> Path:
-    """Success rate against the speed limit, one line per planner (``metrics['speed_sweep']``)."""
+    """Left: success rate against the speed limit with Wilson 95 % bars, one line per planner;
+    right: the flown speeds (open stretches solid, largest dotted) against the limit, beside the
+    limit and 60 % of it (``metrics['speed_sweep']``)."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.5, 4), dpi=100)
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4), dpi=100)
     for p, row in sweep.items():
         v = sorted(row, key=float)
-        if v:
-            ax.plot([float(x) for x in v], [100 * (row[x]["success_rate"] or 0.0) for x in v], "o-", color=COLORS.get(p),
+        if not v:
+            continue
+        x = np.array([float(s) for s in v])
+        y = np.array([100 * (row[s]["success_rate"] or 0.0) for s in v])
+        ci = np.array([row[s].get("ci95") or [row[s]["success_rate"] or 0.0] * 2 for s in v], dtype=float) * 100
+        ax.errorbar(x, y, yerr=[y - ci[:, 0], ci[:, 1] - y], fmt="o-", capsize=4, color=COLORS.get(p),
                     label=f"{p} ({row[v[0]]['episodes']} episodes each)")
+        op = np.array([np.nan if row[s].get("open_speed") is None else row[s]["open_speed"] for s in v], dtype=float)
+        top = np.array([np.nan if row[s].get("max_speed") is None else row[s]["max_speed"] for s in v], dtype=float)
+        ax2.plot(x, op, "o-", color=COLORS.get(p), label=f"{p}: open stretches")
+        ax2.plot(x, top, "^:", color=COLORS.get(p), label=f"{p}: largest")
     ax.set_xlabel("speed limit (m/s)")
-    ax.set_ylabel("success rate (%)")
+    ax.set_ylabel("success rate (%, Wilson 95 % interval)")
     ax.set_ylim(-5, 105)
     ax.grid(alpha=0.3)
+    lim = sorted({float(s) for row in sweep.values() for s in row})
+    if lim:
+        ax2.plot(lim, lim, "k-", lw=0.8, label="limit")
+        ax2.plot(lim, [0.6 * v for v in lim], "k--", lw=0.8, label="60 % of the limit")
+    ax2.set_xlabel("speed limit (m/s)")
+    ax2.set_ylabel("flown speed (m/s)")
+    ax2.grid(alpha=0.3)
     if sweep:
         ax.legend(fontsize=8)
+        ax2.legend(fontsize=7)
     ax.set_title("success against the speed limit", fontsize=10)
+    ax2.set_title("does the limit bind?", fontsize=10)
     fig.tight_layout()
     fig.savefig(png)
     plt.close(fig)

@@ -1,13 +1,20 @@
 """Stage bench: ``main(params, worlds, dataset, primitives, model, baseline, out)`` writes ``out/``.
 
+0. Refuse an ``out`` that holds an input, contains the working directory, or is an existing
+   folder with files the bench does not write (ConfigError, exit 2), before anything is read.
 1. Check every input before anything is written (one-line errors): the dataset has test samples,
    the worlds are the dataset's and have test worlds, ``model`` is a joint and ``baseline`` an
    imitation model, both with the dataset's K and Nλ and the very primitive library given.
 2. Ablation on the test split → ``predictions.h5`` (:mod:`e2eplan.bench.ablation`).
-3. Closed loop on the test worlds → ``rollouts.h5`` (:mod:`e2eplan.bench.closed_loop`; sharded over
-   ``workers`` processes or a Dask ``scheduler``; the same rollouts for any split of the work).
+3. Each planner's fixed latency calibrated on this machine (:mod:`e2eplan.bench.calibrate`), then
+   the closed loop on the test worlds → ``rollouts.h5`` (:mod:`e2eplan.bench.closed_loop`; sharded
+   over ``workers`` processes or a Dask ``scheduler``; the same rollouts for any split of the work).
 4. ``metrics.json`` recomputed from the two files (:mod:`e2eplan.bench.metrics`), ``report.md``
    and the plots (``paths.png``, ``latency.png``, ``speed.png``).
+
+The folder is written atomically (:mod:`e2eplan.bench.outdir`): everything is built in a sibling
+``<out>.tmp-<pid>`` and renamed into place when complete, so an exception, SIGINT or SIGTERM leaves
+the old folder as it was (or nothing, and no folder created on the way).
 """
 
 from __future__ import annotations
@@ -28,6 +35,8 @@ REPORT = "report.md"
 PREDICTIONS = "predictions.h5"
 ROLLOUTS = "rollouts.h5"
 PLOTS = ("paths.png", "latency.png", "speed.png")
+OUTPUTS = (METRICS, REPORT, PREDICTIONS, ROLLOUTS) + PLOTS
+"""Every file the bench writes into its folder."""
 
 
 @dataclass
@@ -106,46 +115,67 @@ def run_ablation(params: Params, worlds, dataset, model, baseline, rows: np.ndar
                              inputs={"dataset": dataset, "worlds": worlds, "model": model, "baseline": baseline})
 
 
+def model_paths(params: Params, model, baseline) -> dict[str, str]:
+    """planner → model file of the learned planners."""
+    return {"learned": os.fspath(model), "learned-noopt": os.fspath(baseline)}
+
+
 def run_closed_loop(params: Params, worlds, model, baseline, test_worlds: list[str], out: Path, *, workers: int,
-                    scheduler: str | None, quiet: bool) -> Path:
+                    scheduler: str | None, quiet: bool, latency: dict[str, dict] | None = None) -> Path:
+    """The closed loop into ``out/rollouts.h5``; ``latency``: the calibration record (planner →
+    {latency_fixed_ms, …}) whose figures the episodes fly with ``bench.latency = fixed``."""
     from e2eplan.bench.closed_loop import episode_tasks, run_episode
     from e2eplan.bench.io import write_rollouts
     from e2eplan.parallel import run_shards
 
-    models = {"learned": os.fspath(model), "learned-noopt": os.fspath(baseline)}
-    tasks = episode_tasks(params, os.fspath(worlds), test_worlds, models)
+    latency = latency or {}
+    tasks = episode_tasks(params, os.fspath(worlds), test_worlds, model_paths(params, model, baseline),
+                          {p: float(r["latency_fixed_ms"]) for p, r in latency.items()})
     episodes = run_shards(run_episode, tasks, workers=workers, scheduler=scheduler, description="bench episodes",
                           unit="episodes", quiet=quiet)
     return write_rollouts(out / ROLLOUTS, episodes, body_radius=params.sim.quadrotor.body_radius,
                           config=stage_config(params, "common", "record_experts", "sim", "bench"),
-                          inputs={"worlds": worlds, "model": model, "baseline": baseline})
+                          inputs={"worlds": worlds, "model": model, "baseline": baseline}, latency_calibration=latency)
 
 
 def main(params: Params, worlds, dataset, primitives, model, baseline, out, *, workers: int = 1,
          scheduler: str | None = None, quiet: bool = False) -> Path:
-    """Run the whole benchmark into the folder ``out``; returns the path of metrics.json."""
+    """Run the whole benchmark into the folder ``out`` (atomically); returns the path of metrics.json."""
+    from e2eplan.bench.outdir import atomic_folder, check_out_folder
+
+    out = check_out_folder(out, {"--worlds": worlds, "--dataset": dataset, "--primitives": primitives,
+                                 "--model": model, "--baseline": baseline}, OUTPUTS)
+    inputs = check_inputs(params, worlds, dataset, primitives, model, baseline)
+    with atomic_folder(out) as tmp:
+        build(params, worlds, dataset, model, baseline, inputs, tmp, workers=workers, scheduler=scheduler, quiet=quiet)
+    return out / METRICS
+
+
+def build(params: Params, worlds, dataset, model, baseline, inputs: Inputs, out: Path, *, workers: int,
+          scheduler: str | None, quiet: bool) -> Path:
+    """Every file of the bench into the (new, empty) folder ``out``."""
     from e2eplan.bench import metrics as M
-    from e2eplan.bench.io import read_predictions, read_rollouts
+    from e2eplan.bench.calibrate import calibrate_latency
+    from e2eplan.bench.io import read_latency_calibration, read_predictions, read_rollouts
     from e2eplan.bench.plot import save_plots
     from e2eplan.bench.report import write_report
 
-    inputs = check_inputs(params, worlds, dataset, primitives, model, baseline)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     pred_path = run_ablation(params, worlds, dataset, model, baseline, inputs.test_rows, out)
     t1 = time.perf_counter()
-    roll_path = run_closed_loop(params, worlds, model, baseline, inputs.test_worlds, out, workers=workers,
-                                scheduler=scheduler, quiet=quiet)
+    latency = {}
+    if params.bench.latency == "fixed" and params.bench.episodes_per_world:
+        latency = calibrate_latency(params, worlds, dataset, inputs.test_rows, model_paths(params, model, baseline))
     t2 = time.perf_counter()
+    roll_path = run_closed_loop(params, worlds, model, baseline, inputs.test_worlds, out, workers=workers,
+                                scheduler=scheduler, quiet=quiet, latency=latency)
+    t3 = time.perf_counter()
     pred, episodes = read_predictions(pred_path), read_rollouts(roll_path)
-    metrics = M.all_metrics(pred, episodes, params.bench.leave_tol)
-    metrics_path = out / METRICS
-    tmp = metrics_path.with_name("." + METRICS + ".tmp")
-    tmp.write_text(json.dumps(metrics, indent=2, sort_keys=False) + "\n")
-    os.replace(tmp, metrics_path)
-    run = {"workers": workers, "scheduler": scheduler, "ablation_s": t1 - t0, "closed_loop_s": t2 - t1,
-           "load": os.getloadavg()[0] if hasattr(os, "getloadavg") else None, "test_worlds": inputs.test_worlds}
+    metrics = M.all_metrics(pred, episodes, params.bench.leave_tol, read_latency_calibration(roll_path))
+    (out / METRICS).write_text(json.dumps(metrics, indent=2, sort_keys=False) + "\n")
+    run = {"workers": workers, "scheduler": scheduler, "ablation_s": t1 - t0, "calibration_s": t2 - t1,
+           "closed_loop_s": t3 - t2, "load": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+           "test_worlds": inputs.test_worlds}
     save_plots(episodes, worlds, out, params, metrics["speed_sweep"])
     write_report(out / REPORT, metrics, episodes, params, run)
-    return metrics_path
+    return out / METRICS

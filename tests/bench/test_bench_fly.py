@@ -27,7 +27,8 @@ def test_fly_learned_writes_a_rollout_with_the_latency_parts(bench_data, tmp_pat
         P = f["plans/time"].shape[0]
         assert P == 5  # 1 s at 5 Hz: replans at 0, 0.2, …, 0.8 s
         parts = {k: f["plans/latency"][k][()] for k in f["plans/latency"]}
-        assert set(parts) == {"preprocess", "network", "optimisation", "selection", "frames"}
+        base = {"preprocess", "network", "optimisation", "selection", "frames"}
+        assert base <= set(parts) <= base | {"gate"}  # the run-time gate's part where the planner has one
         total = f["plans/latency_ms"][()]
         assert np.all(sum(parts.values()) <= total + 1e-9) and np.all(total > 0)
         ok = f["plans/ok"][()]

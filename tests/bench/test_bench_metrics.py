@@ -9,18 +9,16 @@ import math
 import numpy as np
 import pytest
 
+from bench_cases import COLUMN, FAR, NEAR, make_rollout as _rollout
+
 from e2eplan.bench.ablation import cubes_safe, split_test_rows
 from e2eplan.bench.closed_loop import attribute
 from e2eplan.bench.io import Episode, read_rollouts, write_rollouts
 from e2eplan.bench.metrics import constraint_points, leaving_cubes, speed_sweep
 from e2eplan.bench.report import wilson
 from e2eplan.frames import world_to_planning, yaw_rotation
-from e2eplan.geometry import World
-from e2eplan.sim.loop import Rollout
 from e2eplan.traj import minco
 
-COLUMN = World(np.array([[10.0, 10.0, 0.5, 6.0]]), np.zeros((0, 6)), np.array([20.0, 20.0, 6.0]))
-"""One column of radius 0.5 m at (10, 10), 6 m high, in a 20 × 20 × 6 m world."""
 
 
 def test_test_rows_even_subset():
@@ -47,40 +45,24 @@ def test_cubes_safe_in_a_rotated_frame(yaw):
     assert not cubes_safe(COLUMN, origin, yaw, np.full((1, 3), np.nan), np.array([h]), r)
 
 
-def _rollout(position, reference, plan_time, action, latency, *, collided=False, min_clearance=1.0, coeffs=None, T=None):
-    K, P = len(position), len(plan_time)
-    ok = np.array([a == "new" for a in action])
-    return Rollout(time=np.arange(K) * 0.1, position=np.asarray(position, float), velocity=np.zeros((K, 3)),
-                   quaternion=np.tile([0, 0, 0, 1.0], (K, 1)), reference=np.asarray(reference, float),
-                   plan_time=np.asarray(plan_time, float), plan_latency_ms=np.asarray(latency, float),
-                   plan_parts_ms={"network": np.asarray(latency, float)}, plan_objective=np.where(ok, 1.0, np.nan),
-                   plan_ok=ok, plan_reason=["" if o else "x" for o in ok], plan_action=list(action),
-                   plan_coeffs=np.zeros((P, 4, 6, 3)) if coeffs is None else coeffs,
-                   plan_durations=np.ones((P, 4)) if T is None else T, world="w", planner="learned", seed=0,
-                   start=np.zeros(3), goal=np.ones(3), reached=not collided, collided=collided, flight_time=0.1 * K,
-                   min_clearance=min_clearance, end_reason="collision" if collided else "reached")
-
-
 def _calls(centre_plan, half, P=2):
     return {"cube_center": np.tile(np.asarray(centre_plan, float), (P, 20, 1)), "cube_half": np.full((P, 20), half),
             "frame_position": np.zeros((P, 3)), "frame_yaw": np.zeros(P), "primitive": np.zeros(P, np.int64)}
 
 
-NEAR = [9.5 - 0.1, 10.0, 2.0]
-"""A point 0.1 m from the column's surface (inside the planners' 0.25 m margin)."""
-FAR = [5.0, 5.0, 2.0]
 
 
 @pytest.mark.parametrize("case, want", [
     ("tracking", "tracking"), ("inside_cube", "unsafe_cubes"), ("outside_cube", "left_cubes"),
-    ("classical", "unsafe_plan"), ("kept", "late"), ("slow", "late"), ("braking", "late"),
+    ("classical", "unsafe_plan"), ("kept", "kept"), ("slow", "late"), ("braking", "brake"), ("gate", "gate"),
 ])
 def test_contact_attribution(case, want):
     pos = [FAR, FAR, [9.45, 10.0, 2.0]]
     ref = [FAR, FAR, FAR if case == "tracking" else NEAR]
-    action = ["new", "keep" if case == "kept" else "brake" if case == "braking" else "new"]
+    action = ["new", "keep" if case == "kept" else "brake" if case in ("braking", "gate") else "new"]
     latency = [5.0, 300.0 if case == "slow" else 5.0]
     r = _rollout(pos, ref, [0.0, 0.1], action, latency, collided=True, min_clearance=-0.05)
+    r.plan_reason[1] = "gate" if case == "gate" else r.plan_reason[1]
     calls = {} if case == "classical" else _calls(NEAR if case != "outside_cube" else FAR, 0.3)
     event, t, cause = attribute(COLUMN, r, calls, margin=0.25, near_miss=0.25, replan_period_ms=200.0, leave_tol=0.02)
     assert (event, t, cause) == ("contact", pytest.approx(0.2), want)
@@ -121,16 +103,25 @@ def test_leaving_cubes_in_the_call_frame():
 
 
 def test_speed_sweep_uses_the_main_episodes_of_the_sweep_seeds():
-    def ep(seed, v, sweep, reached):
+    """Each point: success on its own episodes (the main limit: the main episodes of the sweep's
+    seeds) with its Wilson interval, the largest and the open-stretch speeds, and its ρ."""
+    def ep(seed, v, sweep, reached, top=3.0, open_v=2.0, rho=10.0):
         r = _rollout([FAR], [FAR], [0.0], ["new"], [1.0])
         r.seed, r.reached, r.planner = seed, reached, "classical"
-        return Episode(r, v, sweep)
+        return Episode(r, v, sweep, max_speed=top, open_speed=open_v, rho=rho)
 
-    eps = [ep(0, 4.0, False, True), ep(1, 4.0, False, False), ep(2, 4.0, False, False),
-           ep(0, 2.0, True, True), ep(1, 2.0, True, True), ep(0, 8.0, True, False), ep(1, 8.0, True, True)]
+    eps = [ep(0, 4.0, False, True), ep(1, 4.0, False, False), ep(2, 4.0, False, False, top=99.0),
+           ep(0, 2.0, True, True, 1.5, 1.0, 0.2), ep(1, 2.0, True, True, 1.9, 1.4, 0.2),
+           ep(0, 8.0, True, False, 7.0, 5.0, 640.0), ep(1, 8.0, True, True, 8.1, float("nan"), 640.0)]
     sw = speed_sweep(eps)["classical"]
-    assert sw == {"2": {"success_rate": 1.0, "episodes": 2}, "4": {"success_rate": 0.5, "episodes": 2},
-                  "8": {"success_rate": 0.5, "episodes": 2}}
+    assert set(sw) == {"2", "4", "8"}
+    assert {v: (c["success_rate"], c["episodes"]) for v, c in sw.items()} == {"2": (1.0, 2), "4": (0.5, 2), "8": (0.5, 2)}
+    assert sw["4"]["ci95"] == pytest.approx(list(wilson(1, 2)))
+    assert sw["2"]["ci95"] == pytest.approx(list(wilson(2, 2)))
+    assert sw["4"]["max_speed"] == 3.0  # seed 2 (99 m/s) is not one of the sweep's seeds
+    assert sw["8"]["max_speed"] == 8.1 and sw["8"]["open_speed"] == 5.0  # NaN open speeds are left out
+    assert sw["2"]["open_speed"] == pytest.approx(1.2) and sw["2"]["open_speed_ratio"] == pytest.approx(0.6)
+    assert (sw["2"]["rho"], sw["4"]["rho"], sw["8"]["rho"]) == (0.2, 10.0, 640.0)
 
 
 def test_wilson_interval():

@@ -101,7 +101,7 @@ def test_closed_loop_table_recomputed_from_rollouts(bench_run):
             assert got["min_clearance_m"]["min"] == pytest.approx(min(g.attrs["min_clearance"] for g in eps))
             parts = {"classical": {"map", "search", "corridor", "optimisation", "verification"}}.get(
                 p, {"preprocess", "network", "optimisation", "selection", "frames"})
-            assert set(got["latency_parts_ms"]) == parts
+            assert parts <= set(got["latency_parts_ms"]) <= parts | {"gate"}
             events = [g.attrs["cause"] for g in eps if g.attrs["event"]]
             for cause, share in got["causes"].items():
                 assert share == (pytest.approx(events.count(cause) / len(events)) if events else None)
@@ -141,8 +141,8 @@ def test_same_rollouts_for_any_worker_count(bench_data, bench_run):
     d = bench_data
     p = bench_params()
     one = [e for e in read_rollouts(bench_run / "rollouts.h5") if not e.sweep and e.rollout.planner in ("learned", "classical")]
-    tasks = [EpisodeTask(str(d["worlds"]), e.rollout.world, e.rollout.planner, str(d["model"]), e.rollout.seed, e.speed_limit, False, p)
-             for e in one]
+    tasks = [EpisodeTask(str(d["worlds"]), e.rollout.world, e.rollout.planner, str(d["model"]), e.rollout.seed, e.speed_limit, False, p,
+                         e.rho, e.latency, e.latency_fixed_ms) for e in one]
     two = run_shards(run_episode, tasks, workers=2, quiet=True)
     assert len(one) == 2
     for a, b in zip(one, two):
@@ -173,7 +173,10 @@ def _wrong_model(bench_data, tmp_path, *, k: int | None = None, n_points: int | 
     prims = np.zeros((arch.k, arch.n_points, 3))
     prims[..., 0] = np.linspace(1.0, 8.0, arch.n_points)
     out = tmp_path / f"model-{arch.k}-{arch.n_points}.h5"
-    write_model(out, PlannerNet(arch, prims), mode=mode, history=[], best_epoch=0, final={}, config={}, inputs={})
+    from e2eplan.config import stage_config
+
+    write_model(out, PlannerNet(arch, prims), mode=mode, history=[], best_epoch=0, final={},
+                config=stage_config(bench_params(f"common.pieces={arch.n_points // 5}"), "common", "train"), inputs={})
     return out
 
 
