@@ -244,6 +244,32 @@ def render_dataset(
     _done(path)
 
 
+@app.command("aggregate")
+def aggregate(
+    worlds: WorldsOpt = Path("worlds.h5"),
+    model: Annotated[Path, typer.Option("--model", help="The model to fly (schema e2eplan/model; a joint model for aggregate.planner 'learned').")] = Path("model.h5"),
+    primitives: PrimitivesOpt = Path("primitives.h5"),
+    out: Annotated[Path, typer.Option("--out", help="Output dataset of the round (schema e2eplan/dataset, all train).")] = Path("dataset-agg-1.h5"),
+    round_: Annotated[int, typer.Option("--round", min=1, help="DAgger round (1..aggregate.rounds): seeds the round's episodes.")] = 1,
+    world: Annotated[Optional[list[str]], typer.Option("--world", help="Fly only this train world (repeatable; default: every train world). Val and test worlds are refused.")] = None,
+    preset: PresetOpt = None,
+    params: ParamsOpt = None,
+    set_: SetOpt = None,
+    workers: WorkersOpt = 1,
+    scheduler: SchedulerOpt = None,
+    debug: DebugOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """One DAgger round: fly the learned model on the train worlds, label each replanning state by the expert, render it."""
+    from e2eplan.aggregate import stage
+
+    p = _params(preset, params, set_)
+    inputs = [_input(worlds, "--worlds"), _input(model, "--model"), _input(primitives, "--primitives")]
+    _output(out, inputs)
+    _done(stage.main(p, worlds, model, primitives, out, round_=round_, world_names=tuple(world or ()), workers=workers,
+                     scheduler=scheduler, quiet=quiet))
+
+
 @app.command("fly")
 def fly_(
     worlds: WorldsOpt = Path("worlds.h5"),
@@ -274,7 +300,7 @@ def fly_(
 
 @app.command("train")
 def train(
-    dataset: Annotated[Path, typer.Option("--dataset", help="Depth dataset from render-dataset (schema e2eplan/dataset).")] = Path("dataset.h5"),
+    dataset: Annotated[Optional[list[Path]], typer.Option("--dataset", help="Depth dataset from render-dataset or aggregate (schema e2eplan/dataset; repeatable: trained on together, same camera, K, Nλ and primitives; default dataset.h5).")] = None,
     primitives: PrimitivesOpt = Path("primitives.h5"),
     worlds: WorldsOpt = Path("worlds.h5"),
     mode: Annotated[str, typer.Option("--mode", help="imitation (w/o Opt.: CE, L1 to the expert, safety, large cubes) or joint (w/ Opt.: energy + rho*sum T through the optimisation layer, safety).")] = "imitation",
@@ -297,7 +323,8 @@ def train(
     except ValueError:
         raise ConfigError(f"--mode must be imitation or joint, got {mode!r}") from None
     p = _params(preset, params, set_)
-    inputs = [_input(dataset, "--dataset"), _input(primitives, "--primitives"), _input(worlds, "--worlds")]
+    datasets = [_input(d, "--dataset") for d in (dataset or [Path("dataset.h5")])]
+    inputs = [*datasets, _input(primitives, "--primitives"), _input(worlds, "--worlds")]
     if init is not None:
         inputs.append(_input(init, "--init"))
     _output(out, inputs)
@@ -305,7 +332,7 @@ def train(
         _output(png, [*inputs, out], option="--png")
     from e2eplan.train import stage
 
-    path = stage.main(p, *inputs[:3], mode_, out, init=init, live=live, device=device, quiet=quiet)
+    path = stage.main(p, datasets, primitives, worlds, mode_, out, init=init, live=live, device=device, quiet=quiet)
     if os.environ.get("RANK", "0") != "0":
         return
     if png is not None:

@@ -49,6 +49,7 @@ from e2eplan.world.config import GenWorldsConfig  # noqa: E402
 from e2eplan.train.config import TrainConfig  # noqa: E402
 from e2eplan.sim.config import SimConfig  # noqa: E402
 from e2eplan.bench.config import BenchConfig  # noqa: E402
+from e2eplan.aggregate.config import AggregateConfig  # noqa: E402
 
 
 @dataclass
@@ -102,6 +103,8 @@ class Params:
     """fly (and the benchmark's closed loop): quadrotor, controller, camera, rates, classical map."""
     bench: BenchConfig = field(default_factory=BenchConfig)
     """bench: the ablation on the test split and the closed-loop benchmark on the test worlds."""
+    aggregate: AggregateConfig = field(default_factory=AggregateConfig)
+    """aggregate: DAgger rounds, the learned model flown on the train worlds, labelled by the expert."""
 
 
 # --------------------------------------------------------------------------- docs

@@ -125,6 +125,11 @@ def check_inputs(dataset: str | os.PathLike, lib: PrimitiveLibrary, worlds: str 
     rendered with (content hash); the worlds file must be the dataset's; the dataset needs train
     and val samples; the common settings (pieces, λ, horizon) must match.
     """
+    check_datasets([dataset], lib, worlds, pieces=pieces, lam=lam, horizon=horizon)
+
+
+def _check_one(dataset: str | os.PathLike, lib: PrimitiveLibrary, worlds: str | os.PathLike, *, pieces: int, lam: int, horizon: float) -> np.ndarray:
+    """The checks of one dataset against the library and the worlds → its split codes (S,)."""
     from e2eplan.artifacts import require_attr_match
 
     inputs, _ = _inputs_attr(dataset, DATASET_SCHEMA)
@@ -144,9 +149,64 @@ def check_inputs(dataset: str | os.PathLike, lib: PrimitiveLibrary, worlds: str 
     _, have_w = _inputs_attr(worlds, WORLDS_SCHEMA)
     if want_w and want_w != have_w:
         raise ArtifactError(f"{worlds}: not the worlds the dataset {dataset} was rendered from (content hash {have_w[:12]}…, dataset names {want_w[:12]}…)")
+    return split
+
+
+def _camera_of(dataset: str | os.PathLike) -> Camera:
+    from e2eplan.render.dataset_io import dataset_camera
+
+    with open_artifact(dataset, DATASET_SCHEMA) as f:
+        return dataset_camera(f)
+
+
+def check_datasets(datasets: list, lib: PrimitiveLibrary, worlds: str | os.PathLike, *, pieces: int, lam: int, horizon: float) -> None:
+    """:func:`check_inputs` for several datasets trained on together (``train --dataset A --dataset B``):
+    each against the library and the worlds; all with the first one's camera; train and val
+    samples in the union."""
+    if not datasets:
+        raise ArtifactError("train: no --dataset given")
+    splits = [_check_one(d, lib, worlds, pieces=pieces, lam=lam, horizon=horizon) for d in datasets]
+    first = _camera_of(datasets[0])
+    for d in datasets[1:]:
+        cam = _camera_of(d)
+        for name in ("width", "height", "hfov_deg", "near", "far"):
+            if getattr(cam, name) != getattr(first, name):
+                raise ArtifactError(f"{d}: incompatible camera {name}: {datasets[0]} has {getattr(first, name)}, this one {getattr(cam, name)}")
+    union = np.concatenate(splits)
     for name in ("train", "val"):
-        if not np.any(split == SPLIT_CODES[name]):
-            raise ArtifactError(f"{dataset}: no {name} samples (split code {SPLIT_CODES[name]}); training needs train and val splits")
+        if not np.any(union == SPLIT_CODES[name]):
+            where = datasets[0] if len(datasets) == 1 else "the datasets " + ", ".join(str(d) for d in datasets)
+            raise ArtifactError(f"{where}: no {name} samples (split code {SPLIT_CODES[name]}); training needs train and val splits")
+
+
+def check_splits_by_world(data: DepthDataset, splits: list[str], where: str | os.PathLike) -> None:
+    """Refuse samples whose split is not their world's (splits stay by world: nothing of a val or
+    test world may be trained on). ``splits`` (n_worlds,) the worlds file's split names."""
+    if not len(data):
+        return
+    if int(data.world.max()) >= len(splits) or int(data.world.min()) < 0:
+        raise ArtifactError(f"{where}: world index {int(data.world.max())} outside the {len(splits)} worlds")
+    want = np.array([SPLIT_CODES[s] for s in splits], dtype=np.int64)[data.world]
+    bad = np.flatnonzero(want != data.split)
+    if bad.size:
+        s = int(bad[0])
+        raise ArtifactError(f"{where}: sample {s} is marked split {int(data.split[s])} but its world {int(data.world[s])} is a "
+                            f"{splits[int(data.world[s])]} world; splits stay by world")
+
+
+def concat_datasets(parts: list[DepthDataset]) -> DepthDataset:
+    """Samples of several datasets (same camera and depth scale) one after the other."""
+    if len(parts) == 1:
+        return parts[0]
+    from dataclasses import fields as dc_fields
+
+    arrays = {}
+    for fl in dc_fields(DepthDataset):
+        if fl.name in ("camera", "depth_scale"):
+            continue
+        values = [getattr(p, fl.name) for p in parts]
+        arrays[fl.name] = None if any(v is None for v in values) else np.concatenate(values)
+    return DepthDataset(**arrays, camera=parts[0].camera, depth_scale=parts[0].depth_scale)
 
 
 # --------------------------------------------------------------------------- samples
@@ -223,6 +283,16 @@ def load_split(data: DepthDataset, split: str, worlds: list[World], radius: floa
     )
 
 
-def read_inputs(dataset: str | os.PathLike, worlds: str | os.PathLike) -> tuple[DepthDataset, list[World]]:
-    """The dataset (with images) and the worlds in the dataset's index order."""
-    return read_dataset(dataset), [rec.world for rec in read_worlds(worlds)]
+def read_inputs(dataset, worlds: str | os.PathLike) -> tuple[DepthDataset, list[World]]:
+    """The dataset (with images; several given as a list: concatenated in order) and the worlds in
+    the datasets' index order. Every sample's split must be its world's (:func:`check_splits_by_world`)."""
+    paths = [dataset] if isinstance(dataset, (str, os.PathLike)) else list(dataset)
+    records = read_worlds(worlds)
+    parts = []
+    for path in paths:
+        part = read_dataset(path)
+        if parts and not np.isclose(part.depth_scale, parts[0].depth_scale):
+            raise ArtifactError(f"{path}: depth scale {part.depth_scale}, {paths[0]} has {parts[0].depth_scale}")
+        check_splits_by_world(part, [r.split for r in records], path)
+        parts.append(part)
+    return concat_datasets(parts), [rec.world for rec in records]

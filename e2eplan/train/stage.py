@@ -41,6 +41,17 @@ def inference_options():
     return opts()
 
 
+def dataset_paths(dataset) -> list:
+    """``--dataset`` as a list of paths: one path, or several (trained on as one set, in order)."""
+    return [dataset] if isinstance(dataset, (str, os.PathLike)) else list(dataset)
+
+
+def dataset_inputs(datasets: list) -> dict:
+    """Provenance names of the datasets: ``dataset`` for the first (as a single-dataset run
+    records it), ``dataset_2``, ``dataset_3``, … for the others."""
+    return {("dataset" if i == 0 else f"dataset_{i + 1}"): d for i, d in enumerate(datasets)}
+
+
 def default_live_dir(out: str | os.PathLike) -> Path:
     """Where the curves of ``out`` go by default: ``<out without suffix>_live/`` beside it."""
     out = Path(out)
@@ -72,7 +83,8 @@ def main(params: Params, dataset: str | os.PathLike, primitives: str | os.PathLi
     common = params.common
     out = Path(out)
     lib = read_primitives(primitives)
-    tdata.check_inputs(dataset, lib, worlds, pieces=common.pieces, lam=common.lam, horizon=common.horizon)
+    datasets = dataset_paths(dataset)
+    tdata.check_datasets(datasets, lib, worlds, pieces=common.pieces, lam=common.lam, horizon=common.horizon)
     ctx = distributed_context(device)
     torch.manual_seed(cfg.seed)
     mask = tdata.primitive_mask(lib, common.camera, cfg.unseen_policy, cfg.fov_margin_deg, cfg.min_primitive_count)
@@ -84,16 +96,16 @@ def main(params: Params, dataset: str | os.PathLike, primitives: str | os.PathLi
     else:
         net = PlannerNet(build_architecture(params, lib.k, lib.n_points), lib.primitives, mask)
     net = net.to(ctx.device)
-    ds, world_list = tdata.read_inputs(dataset, worlds)
+    ds, world_list = tdata.read_inputs(datasets, worlds)
     if ds.camera.height != net.arch.height or ds.camera.width != net.arch.width:
-        raise ArtifactError(f"{dataset}: images are {ds.camera.height}x{ds.camera.width}, the network expects {net.arch.height}x{net.arch.width}")
+        raise ArtifactError(f"{datasets[0]}: images are {ds.camera.height}x{ds.camera.width}, the network expects {net.arch.height}x{net.arch.width}")
     nc = net.arch.network
     radius = tdata.region_radius(lib.primitives, nc.max_offset, nc.h_max, common.drone_radius)
     keep = mask if cfg.unseen_policy is Unseen.DROP else None
     train = tdata.load_split(ds, "train", world_list, radius, keep)
     val = tdata.load_split(ds, "val", world_list, radius, keep)
     if len(train) == 0 or len(val) == 0:
-        raise ArtifactError(f"{dataset}: no train or val samples left after dropping unseen primitives")
+        raise ArtifactError(f"{', '.join(str(d) for d in datasets)}: no train or val samples left after dropping unseen primitives")
 
     layer = None
     if mode is Mode.JOINT:
@@ -145,7 +157,7 @@ def main(params: Params, dataset: str | os.PathLike, primitives: str | os.PathLi
     if ctx.main:
         if live_log is not None:
             live_log.log(schedule.epochs, "final_val_all", final["val_all"])
-        inputs = {"dataset": dataset, "primitives": primitives, "worlds": worlds}
+        inputs = {**dataset_inputs(datasets), "primitives": primitives, "worlds": worlds}
         if init is not None:
             inputs["init"] = init
         write_model(out, net.cpu(), mode=mode.value, history=history, best_epoch=best_epoch, final=final,
