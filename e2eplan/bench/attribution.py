@@ -54,7 +54,11 @@ STOP_SPEED = 0.3
 
 def takeover_times(r: Rollout, latency: str, fixed_ms: float) -> np.ndarray:
     """(P,) simulated time at which each call's outcome (a new plan, a kept one or a brake) took
-    over: the tick plus the latency L the loop applied (see the module docstring)."""
+    over (NaN: never, the episode ended first): the loop's record ``plan_takeover`` where it has
+    one, else the tick plus the latency L the loop applied (see the module docstring)."""
+    rec = getattr(r, "plan_takeover", None)
+    if rec is not None and (np.isfinite(rec).any() or "pending" in r.plan_action):
+        return np.asarray(rec, dtype=np.float64).copy()
     t = np.asarray(r.plan_time, dtype=np.float64)
     if latency == "fixed":
         return t + 1e-3 * float(fixed_ms)

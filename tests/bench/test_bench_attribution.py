@@ -125,3 +125,13 @@ def test_only_valid_cubes_count_as_safe():
         assert not cubes_valid(centres, half, h_min)
         assert not cubes_safe(COLUMN, origin, yaw, centres, half, 0.25, h_min)
     assert not cubes_valid(np.zeros((0, 3)), np.zeros(0), h_min)
+
+
+def test_the_loops_takeover_record_wins_and_a_pending_result_never_flew():
+    r = _contact(["brake", "new", "pending"], ["gate", "", ""], [0.0, 0.1, 0.15])
+    r.plan_takeover = np.array([0.05, 0.21, np.nan])  # the new plan took over after the contact at 0.2 s
+    calls = _calls(NEAR, 0.3, 3)
+    assert attribute(COLUMN, r, calls, **KW)[2] == "gate"
+    np.testing.assert_array_equal(np.isnan(takeover_times(r, "none", 0.0)), [False, False, True])
+    r.plan_takeover = np.array([0.05, 0.19, np.nan])
+    assert attribute(COLUMN, r, calls, **KW)[2] == "unsafe_cubes"

@@ -117,6 +117,45 @@ def test_closed_loop_table_recomputed_from_rollouts(bench_run):
         assert "replans_leaving_cubes" in cl["learned"] and "replans_leaving_cubes" not in cl["classical"]
 
 
+def test_intervals_latency_in_the_loop_and_causes_recomputed_from_rollouts(bench_run):
+    """Every rate's Wilson interval from the episodes' counts; each planner flew with its calibrated
+    fixed latency (recorded per episode and in the calibration record); every contact has a cause
+    and every timeout or stall an end cause, and the failures add up; the sweep's ρ per point."""
+    from e2eplan.bench.io import CAUSES, END_CAUSES
+    from e2eplan.bench.metrics import wilson
+
+    m = json.loads((bench_run / "metrics.json").read_text())
+    cal = m["latency_calibration"]
+    with h5py.File(bench_run / "rollouts.h5") as f:
+        assert json.loads(f.attrs["latency_calibration"]) == cal
+        planners, sweep = _strings(f["planner"]), f["sweep"][()]
+        groups = [f["episodes"][k] for k in sorted(f["episodes"])]
+        for p, c in m["closed_loop"].items():
+            eps = [g for g, q, s in zip(groups, planners, sweep) if q == p and not s]
+            n = len(eps)
+            ends = [str(g.attrs["end_reason"]) for g in eps]
+            for key, k in (("success_rate", sum(bool(g.attrs["reached"]) for g in eps)),
+                           ("collision_rate", sum(bool(g.attrs["collided"]) for g in eps)),
+                           ("timeout_rate", ends.count("timeout")), ("stall_rate", ends.count("stalled"))):
+                assert c["counts"][key] == {"k": k, "n": n}
+                assert c["ci95"][key] == pytest.approx(list(wilson(k, n)))
+            assert cal[p]["calls"] == 8 and cal[p]["latency_fixed_ms"] > 0
+            assert c["latency_mode"] == "fixed" and c["latency_fixed_ms"] == pytest.approx(cal[p]["latency_fixed_ms"])
+            for g in [g for g, q in zip(groups, planners) if q == p]:  # the sweep's episodes too
+                assert g.attrs["latency"] == "fixed" and g.attrs["latency_fixed_ms"] == pytest.approx(cal[p]["latency_fixed_ms"])
+                if g.attrs["end_reason"] in ("timeout", "stalled"):
+                    assert g.attrs["end_cause"] in END_CAUSES
+                else:
+                    assert g.attrs["end_cause"] == ""
+                if g.attrs["collided"]:
+                    assert g.attrs["cause"] in CAUSES
+            assert sum(c["failures"].values()) == n - c["counts"]["success_rate"]["k"]
+        assert "classical flights on" in cal["classical"]["source"] and "test-split images" in cal["learned"]["source"]
+    for p in ("learned", "classical"):
+        assert m["speed_sweep"][p]["2"]["rho"] == pytest.approx(10.0 * (2.0 / 4.0) ** 6)
+        assert m["speed_sweep"][p]["4"]["rho"] == pytest.approx(10.0)
+
+
 def test_report_and_plots(bench_run):
     m = json.loads((bench_run / "metrics.json").read_text())
     text = (bench_run / "report.md").read_text()
@@ -124,6 +163,14 @@ def test_report_and_plots(bench_run):
         assert figure in text
     assert f"{100 * m['ablation']['joint']['safety_ratio']:.1f} %" in text
     assert "## Table 1" in text and "## Table 2" in text and "Success against the speed limit" in text
+    learned = m["closed_loop"]["learned"]
+    lo, hi = learned["ci95"]["success_rate"]
+    k, n = learned["counts"]["success_rate"]["k"], learned["counts"]["success_rate"]["n"]
+    loses = text.split("## Where the learned planner still loses", 1)[1].split("##", 1)[0]
+    assert f"{k}/{n} episodes" in loses and f"95 % CI {100 * lo:.0f}–{100 * hi:.0f} %" in loses
+    assert ("dominant cause" in loses) == (k < n)
+    assert f"fixed {learned['latency_fixed_ms']:.2f}" in text  # the latency it flew with, in Table 2
+    assert "Latency calibration" in text and "Why timeouts and stalls did not arrive" in text
     for png in ("paths.png", "latency.png", "speed.png"):
         import matplotlib.image
 
