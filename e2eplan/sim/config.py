@@ -9,10 +9,26 @@ rate an integer multiple of the replanning rate (:meth:`SimConfig.validate`).
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass, field
 
 from e2eplan.fields import param
+
+
+class Latency(str, enum.Enum):
+    """How a plan call's latency enters the closed loop (``sim.latency``, ``e2eplan fly --latency``;
+    DESIGN §9). The rule of each is in :mod:`e2eplan.sim.loop`."""
+
+    NONE = "none"
+    """L = 0: a plan takes over at the tick it was asked for (simulated time stands still during the call)."""
+    FIXED = "fixed"
+    """L = ``sim.latency_ms`` (deterministic rollouts; the bench sets each planner's calibrated figure)."""
+    MEASURED = "measured"
+    """L = the call's wall-clock time (rollouts depend on the machine and its load)."""
+
+
+LATENCIES = tuple(x.value for x in Latency)
 
 
 @dataclass(frozen=True)
@@ -135,8 +151,16 @@ class SimConfig:
     control_rate: float = param(240.0, gt=0.0, le=10000.0)
     """Controller updates per second (a divisor of physics_rate)."""
     replan_rate: float = param(5.0, gt=0.0, le=1000.0)
-    """Replans per second (a divisor of the camera rate); simulated time stands still while the
-    planner works (its latency is measured and recorded, not simulated)."""
+    """Replan ticks per second (a divisor of the camera rate); a tick is skipped while the previous
+    call's plan has not taken over yet (``latency``)."""
+    latency: str = param("none", choices=LATENCIES)
+    """How a plan call's latency L enters the loop: 'none' (L = 0), 'fixed' (L = latency_ms) or
+    'measured' (L = the call's wall-clock time). The vehicle tracks the current reference during
+    the call; the new plan takes over L after its tick, planned from the state the current
+    reference predicts for that moment."""
+    latency_ms: float = param(50.0, ge=0.0, le=10000.0)
+    """The fixed latency (ms) of latency='fixed', and the first call's predicted latency of
+    'measured'. The bench sets each planner's calibrated figure here."""
     log_rate: float = param(48.0, gt=0.0, le=10000.0)
     """Rows per second of the rollout's state log (a divisor of physics_rate)."""
     time_limit: float = param(60.0, gt=0.0, le=3600.0)
@@ -146,8 +170,12 @@ class SimConfig:
     goal_tolerance: float = param(0.5, gt=0.0, le=100.0)
     """The goal is reached when the body's centre comes within this distance (m)."""
     brake_acc: float = param(4.0, gt=0.0, le=100.0)
-    """Deceleration (m/s²) that sizes the stopping trajectory flown when a plan fails and the kept
-    trajectory is no longer safe (or has run out)."""
+    """Deceleration (m/s²) that sizes the brake flown when a replan fails and the current trajectory
+    is not verified safe to its end: a minimum-jerk stop along its path, harder (up to
+    ``common.limits.a_max``) when the verified part is shorter than this stop."""
+    brake_path_tol: float = param(0.05, gt=0.0, le=1.0)
+    """A brake along the path may leave the sampled path by at most this (m); otherwise (or when the
+    verified part is too short to stop in at a_max) the loop flies the straight stop."""
     seed: int = param(0, ge=0)
     """Base seed: episode seed s draws from SeedSequence([seed, s])."""
     quadrotor: QuadrotorParams = field(default_factory=QuadrotorParams)
@@ -171,6 +199,10 @@ class SimConfig:
             raise ValueError(f"physics_rate ({self.physics_rate}) must be an integer multiple of camera.rate ({self.camera.rate})")
         if not multiple(self.camera.rate, self.replan_rate):
             raise ValueError(f"camera.rate ({self.camera.rate}) must be an integer multiple of replan_rate ({self.replan_rate})")
+
+    @property
+    def latency_mode(self) -> Latency:
+        return Latency(self.latency)
 
     def steps_per(self, rate: float) -> int:
         """Physics steps per period of ``rate``."""

@@ -7,56 +7,71 @@ goal (**reached**), the body's sphere touches an obstacle, the ground or the cei
 (**collision**, exact signed distance < ``body_radius``, checked every physics step), no plan has
 succeeded for ``stall_time`` (**stalled**) or ``time_limit`` passes (**timeout**).
 
-- Every 1/camera_rate s the camera renders the depth image at the body's pose and full attitude
-  (noise, NaN dropout, then NaN/inf → no return); on every replan tick (1/replan_rate s) the
-  planner gets it with the :class:`~e2eplan.sim.planners.base.VehicleState` (known localisation:
-  simulated position and velocity, the reference's acceleration; the planning frame's yaw is
-  :func:`e2eplan.frames.heading_of` (velocity, goal − position), as the expert takes it), other
-  frames go to ``planner.observe``. Simulated time stands still during the call; its wall-clock
-  latency is recorded.
-- A successful plan is tracked from now. When a plan fails, the previous trajectory is kept while
-  ``planner.trajectory_safe`` says its rest is safe (in the planner's map); otherwise the vehicle
-  brakes along a stopping trajectory (:func:`stopping_trajectory`), and keeps replanning.
-- **Yaw command**: the target heading is :func:`~e2eplan.frames.heading_of` (reference velocity,
-  goal − position) — the same rule as the planning frame's, on the reference — and the commanded
-  yaw turns towards it at most ``controller.yaw_rate_max``, its rate the feed-forward yaw rate.
-  So the camera looks where the drone goes.
+- **Camera**: every 1/camera_rate s the camera renders the depth image at the body's simulated
+  pose and full attitude (noise, NaN dropout, then NaN/inf → no return). Frames that are not a
+  replan call go to ``planner.observe`` with the body's simulated state.
+- **Replan ticks** every 1/replan_rate s. At a tick t the planner gets the image just taken and a
+  :class:`~e2eplan.sim.planners.base.VehicleState` for the moment t + L̂ its plan will take over:
+  position, velocity and acceleration the *current reference* predicts at t + L̂, the planning
+  frame's yaw :func:`e2eplan.frames.heading_of` (predicted velocity, goal − predicted position) —
+  the expert's rule on the predicted state — and the flatness attitude of that state; the image's
+  pose (``camera_position``/``camera_quaternion``) is the body's simulated pose at t (known
+  localisation). The vehicle keeps tracking the current reference during the call; the result
+  takes over L after the tick (``sim.latency``, or ``fly(..., latency=, latency_ms=)``):
+
+  - ``none``: L̂ = L = 0 — the result takes over at its tick (simulated time stands still during
+    the call);
+  - ``fixed``: L̂ = L = ``latency_ms`` rounded up to a physics step — deterministic rollouts;
+  - ``measured``: L = the call's wall-clock time (timed around ``planner.plan``) rounded up to a
+    physics step; L̂ = the previous call's L (``latency_ms`` for the first call). The plan, made
+    for t + L̂, is tracked from t + L on (from its start state while t + L < t + L̂).
+
+  A tick that comes while a result is pending is skipped (the planner is busy; the frame goes to
+  ``observe``), so a planner slower than the replan period replans as fast as it can.
+- **Takeover** of a result at time t_s: an ok plan is flown ('new'). Otherwise the current
+  trajectory is kept ('keep') only when the planner verifies it to its end
+  (``planner.safe_until(traj, t_s) >= traj.t_end``), and a brake that is still verified to its end
+  is continued ('brake', brake 'continue'). Else the vehicle brakes ('brake'): a minimum-jerk stop
+  along the current trajectory's path to rest no later than its last verified point
+  (:func:`e2eplan.sim.brake.brake_along`, sized by ``brake_acc``, at most ``common.limits.a_max``,
+  within ``brake_path_tol`` of the path), or the straight stop when the verified part is too short
+  (brake 'straight'). An unverified old plan is never flown. Replanning goes on while braking and
+  stopped; slow references turn the commanded yaw (and so the camera) towards the goal
+  (:mod:`e2eplan.sim.tracker`).
 - The controller runs at ``control_rate`` on the newest reference: position … jerk of the tracked
-  trajectory at the current time (held at its end).
+  trajectory at the current time (held at its end); the yaw command is :class:`~e2eplan.sim.tracker.Tracker`'s.
+- Recorded per call (``Rollout.plan_*``): the tick, the simulated and the wall-clock latency, the
+  predicted state's time, the takeover time, the action, the failure reason, the brake and its
+  deviation from the path, and ``safe_until`` of a failed call's takeover.
 
 Pure in its inputs: the same world, planner (reset here), seed and settings give the same rollout
-(latencies aside: they are wall-clock). One PyBullet DIRECT client and one renderer per episode,
-both closed on return; no global state — safe to run episodes in parallel processes.
+with ``none`` or ``fixed`` latency (wall-clock latencies aside). One PyBullet DIRECT client and one
+renderer per episode, both closed on return; no global state — safe to run episodes in parallel
+processes.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from e2eplan.expert.config import RecordExpertsConfig
 from e2eplan.expert.grid import OccupancyGrid, free_threshold
 from e2eplan.expert.planner import PlannerSettings, episode_endpoints
-from e2eplan.frames import HEADING_MIN_SPEED, heading_of, yaw_quaternion
+from e2eplan.frames import flatness_quaternion, heading_of, yaw_quaternion
 from e2eplan.geometry import World
 from e2eplan.render.camera import Camera, augment_depth
-from e2eplan.sim.config import SimConfig
-from e2eplan.sim.controller import control_law, mix, wrap_angle
-from e2eplan.traj.flatness import GRAVITY
-from e2eplan.traj.poly import FALLING, NCOEF
-from e2eplan.sim.planners.base import Planner, Trajectory, VehicleState
-from e2eplan.traj import minco
+from e2eplan.sim.brake import brake_along, hover_trajectory, stopping_trajectory  # noqa: F401  (re-exported)
+from e2eplan.sim.config import Latency, SimConfig
+from e2eplan.sim.planners.base import PlanOutcome, Planner, Trajectory, VehicleState
+from e2eplan.sim.rollout import ACTIONS, BRAKES, END_REASONS, Rollout  # noqa: F401  (re-exported)
+from e2eplan.sim.tracker import Tracker, TrackResult, track  # noqa: F401  (re-exported)
 
 CLEARANCE_TOL = 0.002
 """The recorded min_clearance is exact to this (m); contacts are exact."""
-
-END_REASONS = ("reached", "collision", "stalled", "timeout")
-"""Why an episode ended."""
-
 
 @dataclass(frozen=True)
 class FlySettings:
@@ -81,206 +96,6 @@ def fly_settings(params) -> FlySettings:
                        endpoints=params.record_experts)
 
 
-@dataclass
-class Rollout:
-    """One episode (world frame). Fields as schema ``e2eplan/rollout`` (DESIGN §12), plus extras."""
-
-    time: np.ndarray
-    """(K,) s, at the logging rate."""
-    position: np.ndarray
-    """(K, 3)."""
-    velocity: np.ndarray
-    """(K, 3)."""
-    quaternion: np.ndarray
-    """(K, 4) x, y, z, w body attitude."""
-    reference: np.ndarray
-    """(K, 3) the reference position being tracked (extra)."""
-    plan_time: np.ndarray
-    """(P,) simulated time of each replan."""
-    plan_latency_ms: np.ndarray
-    """(P,) total wall-clock latency of each call."""
-    plan_parts_ms: dict[str, np.ndarray]
-    """part → (P,) latency of that part (0 where the call did not reach it)."""
-    plan_objective: np.ndarray
-    """(P,) energy + ρΣT (NaN where not ok)."""
-    plan_ok: np.ndarray
-    """(P,) bool."""
-    plan_reason: list[str]
-    """(P,) failure reason ('' when ok)."""
-    plan_action: list[str]
-    """(P,) what the loop did: 'new', 'keep' (previous trajectory still safe) or 'brake'."""
-    plan_coeffs: np.ndarray
-    """(P, N, 6, 3) each successful plan (zeros where none)."""
-    plan_durations: np.ndarray
-    """(P, N) (zeros where none)."""
-    world: str
-    planner: str
-    seed: int
-    start: np.ndarray
-    goal: np.ndarray
-    reached: bool
-    collided: bool
-    flight_time: float
-    """Simulated seconds from the start to the end of the episode."""
-    min_clearance: float
-    """Least exact distance (m) from the body's centre to an obstacle, the ground or the ceiling."""
-    end_reason: str
-    """One of :data:`END_REASONS`."""
-    physics_steps: int = 0
-    wall_s: dict[str, float] = field(default_factory=dict)
-    """Wall-clock seconds by part of the loop (physics, control, render, plan, contact); not stored."""
-
-    @property
-    def mean_speed(self) -> float:
-        """Path length / flight time, m/s."""
-        if self.flight_time <= 0 or self.position.shape[0] < 2:
-            return 0.0
-        return float(np.linalg.norm(np.diff(self.position, axis=0), axis=1).sum() / self.flight_time)
-
-
-def hover_trajectory(position: np.ndarray, t0: float, duration: float) -> Trajectory:
-    """Holding ``position`` (3,) from t0 for ``duration`` s (one constant piece)."""
-    c = np.zeros((1, 6, 3))
-    c[0, 0] = position
-    return Trajectory(coeffs=c, durations=np.array([float(duration)]), t0=float(t0))
-
-
-def stopping_trajectory(head: np.ndarray, t0: float, brake_acc: float) -> Trajectory:
-    """A one-piece minimum-jerk stop from ``head`` (3, 3) rows p, v, a to rest at p + v·T/2.
-
-    From (p, v, 0), p(s) = p + vT(s − s³ + s⁴/2), s = t/T, whose largest deceleration is 1.5‖v‖/T:
-    T = max(1.5‖v‖/brake_acc, 0.5 s) keeps it at brake_acc.
-    """
-    head = np.asarray(head, dtype=np.float64)
-    speed = float(np.linalg.norm(head[1]))
-    T = max(1.5 * speed / brake_acc, 0.5)
-    tail = np.zeros((3, 3))
-    tail[0] = head[0] + 0.5 * T * head[1]
-    coeffs = minco.coefficients(head, tail, np.zeros((0, 3)), np.array([T]))
-    return Trajectory(coeffs=coeffs, durations=np.array([T]), t0=float(t0))
-
-
-@njit(cache=True, nogil=True)
-def _tracker_step(t_local, coeffs, durations, position, velocity, R, omega, fallback, yaw, yaw_step, dt_ctrl,
-                  min_speed, mass, J, kp, kv, kR, kw, g, A_inv, rotor_max):
-    """One control step, compiled: the reference's position … jerk at t_local (held at the ends,
-    as :func:`e2eplan.traj.poly.evaluate`), the rate-limited yaw towards the heading of the
-    reference velocity (else of ``fallback``, as :func:`e2eplan.frames.heading_of`), the SE(3) law
-    and the mixer → (rotors (4,), new yaw, reference position (3,))."""
-    N = durations.shape[0]
-    total = 0.0
-    for i in range(N):
-        total += durations[i]
-    t = min(max(t_local, 0.0), total)
-    piece, start = 0, 0.0
-    while piece < N - 1 and t >= start + durations[piece]:
-        start += durations[piece]
-        piece += 1
-    tl = t - start
-    pw = np.empty(NCOEF)
-    pw[0] = 1.0
-    for n in range(1, NCOEF):
-        pw[n] = pw[n - 1] * tl
-    d = np.zeros((4, 3))
-    for k in range(4):
-        for n in range(k, NCOEF):
-            w = FALLING[k, n] * pw[n - k]
-            for ax in range(3):
-                d[k, ax] += w * coeffs[piece, n, ax]
-    if math.hypot(d[1, 0], d[1, 1]) >= min_speed:
-        target = math.atan2(d[1, 1], d[1, 0])
-    elif math.hypot(fallback[0], fallback[1]) > 1e-9:
-        target = math.atan2(fallback[1], fallback[0])
-    else:
-        target = 0.0
-    dyaw = min(max(wrap_angle(target - yaw), -yaw_step), yaw_step)
-    yaw = wrap_angle(yaw + dyaw)
-    thrust, torque, _, _ = control_law(position, velocity, R, omega, d[0].copy(), d[1].copy(), d[2].copy(),
-                                       d[3].copy(), yaw, dyaw / dt_ctrl, mass, J, kp, kv, kR, kw, g)
-    return mix(thrust, torque, A_inv, rotor_max), yaw, d[0].copy()
-
-
-class Tracker:
-    """The control step of the loop: commanded yaw (rate-limited towards the heading of the
-    reference velocity, else of ``heading_fallback``) and the SE(3) controller → rotor thrusts.
-    One compiled call per step (:func:`_tracker_step`; the tests hold it equal to the numpy
-    composition of :class:`~e2eplan.sim.planners.base.Trajectory`, heading_of, the controller and mix)."""
-
-    def __init__(self, sim: SimConfig, yaw: float, A: np.ndarray) -> None:
-        q, c = sim.quadrotor, sim.controller
-        self.A_inv = np.linalg.inv(A)
-        self.rotor_max = float(q.rotor_thrust_max)
-        self.yaw = float(yaw)
-        self.dt = sim.steps_per(sim.control_rate) / sim.physics_rate
-        self.yaw_step = c.yaw_rate_max * self.dt
-        self.mass = float(q.mass)
-        self.J = np.asarray(q.inertia, dtype=np.float64)
-        self.gains = tuple(np.asarray(v, dtype=np.float64) for v in (c.kp, c.kv, c.kR, c.kw))
-
-    def __call__(self, t: float, state, traj: Trajectory, heading_fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """→ rotor thrusts (4,) and the reference position (3,) at time t."""
-        rotors, self.yaw, p_ref = _tracker_step(
-            float(t - traj.t0), traj.coeffs, traj.durations, state.position, state.velocity, state.rotation,
-            state.omega_body, np.asarray(heading_fallback, dtype=np.float64), self.yaw, self.yaw_step, self.dt,
-            HEADING_MIN_SPEED, self.mass, self.J, *self.gains, GRAVITY, self.A_inv, self.rotor_max)
-        return rotors, p_ref
-
-
-@dataclass
-class TrackResult:
-    """A reference flown open-loop (no planner, no camera): physics and control alone."""
-
-    time: np.ndarray
-    """(K,) s, every physics step."""
-    position: np.ndarray
-    """(K, 3)."""
-    reference: np.ndarray
-    """(K, 3) reference position at the same times."""
-    yaw: np.ndarray
-    """(K,) the body's heading (rad), atan2 of body x's horizontal part."""
-    wall_s: float
-    """Wall-clock seconds of the physics and control steps."""
-
-    @property
-    def error(self) -> np.ndarray:
-        """(K,) ‖position − reference‖, m."""
-        return np.linalg.norm(self.position - self.reference, axis=1)
-
-
-def track(traj: Trajectory, sim: SimConfig, *, duration: float | None = None, yaw: float | None = None) -> TrackResult:
-    """Fly ``traj`` (starting at rest-or-moving at its start state) for ``duration`` s (default: to
-    its end) with the loop's controller and yaw command; the heading fallback is the current yaw."""
-    from e2eplan.sim.quadrotor import Quadrotor
-
-    duration = traj.t_end - traj.t0 if duration is None else duration
-    p0, v0, a0 = traj.derivatives(traj.t0, 3)
-    yaw0 = heading_of(v0, np.array([1.0, 0.0, 0.0])) if yaw is None else yaw
-    n = int(round(duration * sim.physics_rate))
-    n_ctrl = sim.steps_per(sim.control_rate)
-    dt = 1.0 / sim.physics_rate
-    out_p, out_r, out_y = np.empty((n + 1, 3)), np.empty((n + 1, 3)), np.empty(n + 1)
-    with Quadrotor(sim.quadrotor, sim.physics_rate) as quad:
-        from e2eplan.frames import flatness_quaternion
-
-        quad.reset(p0, flatness_quaternion(a0, yaw0), v0)
-        tracker = Tracker(sim, yaw0, quad.A)
-        rotors = None
-        t_wall = time.perf_counter()
-        for k in range(n + 1):
-            t = traj.t0 + k * dt
-            state = quad.state()
-            if k % n_ctrl == 0:
-                rotors, out_r[k] = tracker(t, state, traj, state.rotation[:, 0])
-            else:
-                out_r[k] = traj.at(t)
-            out_p[k] = state.position
-            out_y[k] = math.atan2(state.rotation[1, 0], state.rotation[0, 0])
-            if k < n:
-                quad.step(rotors, state)
-        wall = time.perf_counter() - t_wall
-    return TrackResult(time=traj.t0 + dt * np.arange(n + 1), position=out_p, reference=out_r, yaw=out_y, wall_s=wall)
-
-
 def episode_rng(base_seed: int, seed: int, stream: int) -> np.random.Generator:
     """Generator ``stream`` of episode ``seed`` (0: endpoints, 1: camera noise)."""
     return np.random.default_rng(np.random.SeedSequence([int(base_seed), int(seed), int(stream)]))
@@ -295,13 +110,133 @@ def endpoints(world: World, seed: int, settings: FlySettings) -> tuple[np.ndarra
     return episode_endpoints(world, grid, e, episode_rng(settings.sim.seed, seed, 0))
 
 
-def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, world_name: str = "") -> Rollout:
-    """Fly one episode (see the module docstring)."""
+def latency_steps(ms: float, physics_rate: float) -> int:
+    """Physics steps of a latency (ms), rounded up: a result takes over at a physics step."""
+    return int(math.ceil(float(ms) * 1e-3 * physics_rate - 1e-9)) if ms > 0 else 0
+
+
+def resolve_latency(sim: SimConfig, latency: str | Latency | None = None, latency_ms: float | None = None) -> tuple[Latency, float]:
+    """(mode, fixed ms) of an episode: the arguments of :func:`fly`, else ``sim.latency``/``latency_ms``."""
+    value = sim.latency if latency is None else latency
+    try:
+        mode = Latency(value)
+    except ValueError:
+        raise ValueError(f"latency must be one of {', '.join(x.value for x in Latency)}, got {value!r}") from None
+    ms = float(sim.latency_ms if latency_ms is None else latency_ms)
+    if not (math.isfinite(ms) and 0.0 <= ms <= 1e4):
+        raise ValueError(f"latency_ms must be in [0, 10000] ms, got {ms!r}")
+    return mode, ms
+
+
+def predicted_state(traj: Trajectory, t_state: float, goal: np.ndarray, camera_position: np.ndarray,
+                    camera_quaternion: np.ndarray) -> VehicleState:
+    """The state ``traj`` (the current reference) predicts at ``t_state``, with the pose the depth
+    image was taken at: position, velocity, acceleration of the reference; the planning frame's yaw
+    heading_of(velocity, goal − position); the flatness attitude of that acceleration and yaw."""
+    p, v, a = traj.derivatives(t_state, 3)
+    yaw = heading_of(v, np.asarray(goal, dtype=np.float64) - p)
+    return VehicleState(time=float(t_state), position=p, velocity=v, acceleration=a, quaternion=flatness_quaternion(a, yaw),
+                        yaw=yaw, camera_position=np.array(camera_position, dtype=np.float64),
+                        camera_quaternion=np.array(camera_quaternion, dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class Takeover:
+    """What the loop does with a result at its takeover (see the module docstring)."""
+
+    trajectory: Trajectory
+    """The reference flown from now."""
+    braking: bool
+    """It is a brake."""
+    action: str
+    """One of :data:`~e2eplan.sim.rollout.ACTIONS` (not 'pending')."""
+    brake: str = ""
+    """One of :data:`~e2eplan.sim.rollout.BRAKES`."""
+    deviation: float = math.nan
+    """A new brake's largest distance from the path (m)."""
+    safe_until: float = math.nan
+    """``planner.safe_until`` of the current trajectory (failed calls)."""
+
+
+def take_over(out: PlanOutcome, traj: Trajectory, braking: bool, t: float, planner: Planner, sim: SimConfig,
+              acc_max: float) -> Takeover:
+    """The reference after the result ``out`` takes over at time t from ``traj`` (``braking``: a brake)."""
+    if out.ok and out.trajectory is not None:
+        return Takeover(out.trajectory, False, "new")
+    check = getattr(planner, "safe_until", None)  # a planner of the older protocol has trajectory_safe only
+    until = float(check(traj, t)) if check is not None else (traj.t_end if planner.trajectory_safe(traj, t) else t)
+    if until >= traj.t_end:
+        return Takeover(traj, True, "brake", "continue", safe_until=until) if braking else \
+            Takeover(traj, False, "keep", safe_until=until)
+    b = brake_along(traj, t, until, sim.brake_acc, acc_max, sim.brake_path_tol)
+    return Takeover(b.trajectory, True, "brake", b.kind, b.deviation, until)
+
+
+@dataclass
+class _Pending:
+    """A call whose result has not taken over yet."""
+
+    row: int
+    step: int
+    """Physics step of the takeover."""
+    outcome: PlanOutcome
+
+
+class _PlanLog:
+    """The rollout's per-call rows (one per plan call; skipped ticks have none)."""
+
+    FLOAT = ("time", "latency", "used", "state_time", "objective", "takeover", "deviation", "safe_until")
+
+    def __init__(self, parts: tuple[str, ...], pieces: int) -> None:
+        self.rows: dict[str, list] = {k: [] for k in (*self.FLOAT, "ok", "reason", "action", "brake", "coeffs", "durations")}
+        self.parts: dict[str, list[float]] = {p: [] for p in parts}
+        self.N = int(pieces)
+
+    def add(self, t: float, out: PlanOutcome, used_ms: float, state_time: float) -> int:
+        r, N = self.rows, self.N
+        ok_traj = out.trajectory if out.ok and out.trajectory is not None and out.trajectory.durations.shape[0] == N else None
+        for key, value in (("time", t), ("latency", float(out.latency_ms.get("total", 0.0))), ("used", used_ms),
+                           ("state_time", state_time), ("objective", float(out.objective) if out.ok else math.nan),
+                           ("ok", bool(out.ok)), ("reason", "" if out.ok else str(out.reason or "failed")),
+                           ("action", "pending"), ("takeover", math.nan), ("brake", ""), ("deviation", math.nan),
+                           ("safe_until", math.nan),
+                           ("coeffs", ok_traj.coeffs if ok_traj is not None else np.zeros((N, 6, 3))),
+                           ("durations", ok_traj.durations if ok_traj is not None else np.zeros(N))):
+            r[key].append(value)
+        for part in self.parts:
+            self.parts[part].append(float(out.latency_ms.get(part, 0.0)))
+        return len(r["time"]) - 1
+
+    def took_over(self, row: int, t: float, to: Takeover) -> None:
+        r = self.rows
+        r["takeover"][row], r["action"][row], r["brake"][row] = float(t), to.action, to.brake
+        r["deviation"][row], r["safe_until"][row] = float(to.deviation), float(to.safe_until)
+
+    def fields(self) -> dict:
+        r, P, N = self.rows, len(self.rows["time"]), self.N
+
+        def f(key):
+            return np.asarray(r[key], dtype=np.float64).reshape(P)
+
+        return dict(plan_time=f("time"), plan_latency_ms=f("latency"), plan_objective=f("objective"),
+                    plan_parts_ms={p: np.asarray(v, dtype=np.float64).reshape(P) for p, v in self.parts.items()},
+                    plan_ok=np.asarray(r["ok"], dtype=bool).reshape(P), plan_reason=list(r["reason"]),
+                    plan_action=list(r["action"]), plan_coeffs=np.asarray(r["coeffs"], dtype=np.float64).reshape(P, N, 6, 3),
+                    plan_durations=np.asarray(r["durations"], dtype=np.float64).reshape(P, N),
+                    plan_latency_used_ms=f("used"), plan_state_time=f("state_time"), plan_takeover=f("takeover"),
+                    plan_brake=list(r["brake"]), plan_brake_deviation=f("deviation"), plan_safe_until=f("safe_until"))
+
+
+def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, world_name: str = "",
+        latency: str | Latency | None = None, latency_ms: float | None = None) -> Rollout:
+    """Fly one episode (see the module docstring); ``latency`` / ``latency_ms`` override
+    ``settings.sim.latency`` / ``latency_ms`` (the bench's calibrated figure per planner)."""
     from e2eplan.geometry import signed_distance
     from e2eplan.render import make_renderer
     from e2eplan.sim.quadrotor import Quadrotor
 
     sim, cam = settings.sim, settings.camera
+    mode, fixed_ms = resolve_latency(sim, latency, latency_ms)
     qp = sim.quadrotor
     start, goal = endpoints(world, seed, settings)
     noise_rng = episode_rng(sim.seed, seed, 1)
@@ -309,17 +244,17 @@ def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, wor
     n_ctrl, n_cam, n_log = sim.steps_per(sim.control_rate), sim.steps_per(sim.camera.rate), sim.steps_per(sim.log_rate)
     n_plan = sim.steps_per(sim.replan_rate)
     max_steps = int(round(sim.time_limit * sim.physics_rate))
+    acc_max = float(settings.planner.limits.a_max)
     wall = {"physics": 0.0, "control": 0.0, "render": 0.0, "plan": 0.0, "contact": 0.0}
+    n_pred = 0 if mode is Latency.NONE else latency_steps(fixed_ms, sim.physics_rate)
 
     yaw = heading_of(np.zeros(3), goal - start)
     traj = hover_trajectory(start, 0.0, sim.time_limit)
     braking = False
     last_ok = 0.0
+    pending: _Pending | None = None
     log: dict[str, list] = {k: [] for k in ("time", "position", "velocity", "quaternion", "reference")}
-    plans: dict[str, list] = {k: [] for k in ("time", "latency", "objective", "ok", "reason", "action", "coeffs",
-                                               "durations")}
-    parts: dict[str, list[float]] = {p: [] for p in getattr(planner, "parts", ())}
-    N = settings.planner.pieces
+    plans = _PlanLog(tuple(getattr(planner, "parts", ())), settings.planner.pieces)
     min_clear = math.inf
     d_last, p_last = math.inf, None
     end_reason, steps = "timeout", 0
@@ -359,44 +294,49 @@ def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, wor
                 log["velocity"].append(state.velocity)
                 log["quaternion"].append(state.quaternion)
                 log["reference"].append(traj.at(t))
-            # ---- camera and planner
+            # ---- camera, planner, takeover
+            t0 = time.perf_counter()
+            if pending is not None and k >= pending.step:
+                to = take_over(pending.outcome, traj, braking, t, planner, sim, acc_max)
+                traj, braking = to.trajectory, to.braking
+                plans.took_over(pending.row, t, to)
+                if to.action == "new":
+                    last_ok = plans.rows["time"][pending.row]
+                pending = None
             if k % n_cam == 0:
-                t0 = time.perf_counter()
+                t1 = time.perf_counter()
                 depth = renderer.render(p, state.quaternion)
                 if sim.camera.noise_std > 0 or sim.camera.dropout > 0:
                     depth = augment_depth(depth, cam, noise_rng, sim.camera.noise_std, sim.camera.dropout)
-                wall["render"] += time.perf_counter() - t0
-                vstate = VehicleState(time=t, position=p, velocity=state.velocity, acceleration=traj.at(t, 2),
-                                      quaternion=state.quaternion, yaw=heading_of(state.velocity, goal - p))
-                t0 = time.perf_counter()
-                if k % n_plan == 0:
+                wall["render"] += time.perf_counter() - t1
+                t0 += time.perf_counter() - t1
+                if k % n_plan == 0 and pending is None:
+                    vstate = predicted_state(traj, t + n_pred * dt, goal, p, state.quaternion)
+                    t1 = time.perf_counter()
                     out = planner.plan(depth, vstate, goal)
-                    if out.ok and out.trajectory is not None:
-                        traj, braking, last_ok, action = out.trajectory, False, t, "new"
-                    elif not braking and traj.t_end > t and planner.trajectory_safe(traj, t):
-                        action = "keep"
-                    else:
-                        if not braking:
-                            traj = stopping_trajectory(np.stack([p, state.velocity, traj.at(t, 2)]), t, sim.brake_acc)
-                            braking = True
-                        action = "brake"
-                    plans["time"].append(t)
-                    plans["latency"].append(float(out.latency_ms.get("total", 0.0)))
-                    plans["objective"].append(float(out.objective) if out.ok else math.nan)
-                    plans["ok"].append(bool(out.ok))
-                    plans["reason"].append("" if out.ok else str(out.reason or "failed"))
-                    plans["action"].append(action)
-                    ok_traj = out.trajectory if out.ok and out.trajectory is not None and out.trajectory.durations.shape[0] == N else None
-                    plans["coeffs"].append(ok_traj.coeffs if ok_traj is not None else np.zeros((N, 6, 3)))
-                    plans["durations"].append(ok_traj.durations if ok_traj is not None else np.zeros(N))
-                    for part in parts:
-                        parts[part].append(float(out.latency_ms.get(part, 0.0)))
-                    if t - last_ok >= sim.stall_time:
-                        end_reason = "stalled"
-                        break
+                    call_s = time.perf_counter() - t1
+                    n_used = {Latency.NONE: 0, Latency.FIXED: n_pred}.get(mode)
+                    if n_used is None:  # measured: this call's time; the next call predicts with it
+                        n_used = latency_steps(1e3 * call_s, sim.physics_rate)
+                    row = plans.add(t, out, 1e3 * n_used * dt, vstate.time)
+                    if mode is Latency.MEASURED:
+                        n_pred = n_used
+                    pending = _Pending(row, k + n_used, out)
+                    if n_used == 0:
+                        to = take_over(out, traj, braking, t, planner, sim, acc_max)
+                        traj, braking = to.trajectory, to.braking
+                        plans.took_over(row, t, to)
+                        if to.action == "new":
+                            last_ok = t
+                        pending = None
                 else:
-                    planner.observe(depth, vstate)
-                wall["plan"] += time.perf_counter() - t0
+                    planner.observe(depth, VehicleState(time=t, position=p, velocity=state.velocity,
+                                                        acceleration=traj.at(t, 2), quaternion=state.quaternion,
+                                                        yaw=heading_of(state.velocity, goal - p)))
+            wall["plan"] += time.perf_counter() - t0
+            if k % n_plan == 0 and t - last_ok >= sim.stall_time:
+                end_reason = "stalled"
+                break
             # ---- control
             if k % n_ctrl == 0:
                 t0 = time.perf_counter()
@@ -413,20 +353,11 @@ def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, wor
         return np.asarray(log[key], dtype=np.float64).reshape(shape)
 
     K = len(log["time"])
-    P = len(plans["time"])
     return Rollout(
         time=arr("time", (K,)), position=arr("position", (K, 3)), velocity=arr("velocity", (K, 3)),
-        quaternion=arr("quaternion", (K, 4)), reference=arr("reference", (K, 3)),
-        plan_time=np.asarray(plans["time"], dtype=np.float64).reshape(P),
-        plan_latency_ms=np.asarray(plans["latency"], dtype=np.float64).reshape(P),
-        plan_parts_ms={part: np.asarray(v, dtype=np.float64).reshape(P) for part, v in parts.items()},
-        plan_objective=np.asarray(plans["objective"], dtype=np.float64).reshape(P),
-        plan_ok=np.asarray(plans["ok"], dtype=bool).reshape(P),
-        plan_reason=plans["reason"], plan_action=plans["action"],
-        plan_coeffs=np.asarray(plans["coeffs"], dtype=np.float64).reshape(P, N, 6, 3),
-        plan_durations=np.asarray(plans["durations"], dtype=np.float64).reshape(P, N),
+        quaternion=arr("quaternion", (K, 4)), reference=arr("reference", (K, 3)), **plans.fields(),
         world=world_name, planner=str(getattr(planner, "name", type(planner).__name__)), seed=int(seed),
         start=start, goal=goal, reached=end_reason == "reached", collided=end_reason == "collision",
         flight_time=float(steps * dt), min_clearance=float(min_clear), end_reason=end_reason, physics_steps=steps,
-        wall_s=wall,
+        wall_s=wall, latency=mode.value, latency_ms=0.0 if mode is Latency.NONE else fixed_ms,
     )

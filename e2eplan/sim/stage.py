@@ -1,13 +1,18 @@
 """``e2eplan fly``: ``main(params, worlds, world, planner, seed, out, ...)`` flies one episode and
-writes it as schema ``e2eplan/rollout`` (and optionally a PNG of the flown path)."""
+writes it as schema ``e2eplan/rollout`` (and optionally a PNG of the flown path); ``latency`` /
+``latency_ms`` (``--latency none|fixed|measured``, ``--latency-ms``) replace ``sim.latency`` /
+``sim.latency_ms``, so the rollout's stored config says how latency entered the loop."""
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import os
 from pathlib import Path
 
 from e2eplan.config import Params, stage_config
 from e2eplan.errors import ConfigError, E2eplanError
+from e2eplan.sim.config import LATENCIES, Latency
 from e2eplan.sim.loop import fly, fly_settings
 from e2eplan.sim.planners.base import PLANNERS, Planner, PlannerKind
 from e2eplan.world.io import WorldRecord, read_worlds
@@ -46,11 +51,30 @@ def make_planner(kind: str | PlannerKind, params: Params, model: str | os.PathLi
     return learned_planner(kind, params, model)
 
 
+def with_latency(params: Params, latency: str | Latency | None = None, latency_ms: float | None = None) -> Params:
+    """``params`` with ``sim.latency`` / ``sim.latency_ms`` replaced where given (ConfigError, one line,
+    on an unknown mode or a figure outside [0, 10000] ms)."""
+    sim = params.sim
+    if latency is not None:
+        try:
+            sim = dataclasses.replace(sim, latency=Latency(latency).value)
+        except ValueError:
+            raise ConfigError(f"--latency must be one of {', '.join(LATENCIES)}, got {latency!r}") from None
+    if latency_ms is not None:
+        ms = float(latency_ms)
+        if not (math.isfinite(ms) and 0.0 <= ms <= 1e4):
+            raise ConfigError(f"--latency-ms must be in [0, 10000] ms, got {latency_ms!r}")
+        sim = dataclasses.replace(sim, latency_ms=ms)
+    return params if sim is params.sim else dataclasses.replace(params, sim=sim)
+
+
 def main(params: Params, worlds: str | os.PathLike, world: str, planner: str, seed: int, out: str | os.PathLike,
-         *, model: str | os.PathLike | None = None, png: str | os.PathLike | None = None) -> Path:
+         *, model: str | os.PathLike | None = None, png: str | os.PathLike | None = None,
+         latency: str | Latency | None = None, latency_ms: float | None = None) -> Path:
     """Fly one episode of ``planner`` in world ``world`` from episode seed ``seed``; write ``out``."""
     from e2eplan.sim.io import write_rollout
 
+    params = with_latency(params, latency, latency_ms)
     rec = find_world(worlds, world)
     pl = make_planner(planner, params, model)
     rollout = fly(rec.world, pl, seed, fly_settings(params), world_name=rec.name)

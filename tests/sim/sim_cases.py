@@ -35,3 +35,20 @@ def easy_world() -> World:
     """16 × 10 × 4 m with three thin columns away from the edges."""
     cols = np.array([[6.0, 4.0, 0.3, 4.0], [10.0, 6.5, 0.3, 4.0], [8.0, 2.0, 0.25, 4.0]])
     return World(cols, np.zeros((0, 6)), np.array([16.0, 10.0, 4.0]))
+
+
+def model_cases():
+    """tests/model/model_cases.py (its tiny untrained network), loaded by path."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("model_cases", Path(__file__).parents[1] / "model" / "model_cases.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def open_world(W: float = 9.0, L: float = 3.0, H: float = 4.0) -> World:
+    """An empty W × L × H world; at L ≤ 2·record_experts.edge_offset the episode endpoints are centred
+    on the short edges, W − 2·edge_offset apart (6 m by default)."""
+    return World(np.zeros((0, 4)), np.zeros((0, 6)), np.array([W, L, H]))

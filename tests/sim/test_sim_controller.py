@@ -107,7 +107,7 @@ def test_compiled_tracker_step_equals_the_numpy_composition():
     from e2eplan.frames import heading_of
     from e2eplan.sim.config import SimConfig
     from e2eplan.sim.controller import wrap_angle
-    from e2eplan.sim.loop import Tracker
+    from e2eplan.sim.tracker import Tracker
     from sim_cases import minco_reference
 
     sim = SimConfig()
@@ -126,7 +126,9 @@ def test_compiled_tracker_step_equals_the_numpy_composition():
         target = heading_of(ref.at(t, 1), fallback)
         step = sim.controller.yaw_rate_max / sim.control_rate
         dyaw = float(np.clip(wrap_angle(target - 0.2), -step, step))
-        r = Reference(*(ref.at(t, k) for k in range(4)), yaw=wrap_angle(0.2 + dyaw), yaw_rate=dyaw * sim.control_rate)
+        past = t > ref.t_end  # past its end the reference rests at its end point (no held jerk)
+        r = Reference(*(ref.at(t, k) * (k == 0 or not past) for k in range(4)), yaw=wrap_angle(0.2 + dyaw),
+                      yaw_rate=dyaw * sim.control_rate)
         cmd = ctrl(state.position, state.velocity, state.rotation, state.omega_body, r)
         expected = mix(cmd.thrust, cmd.torque, np.linalg.inv(A), sim.quadrotor.rotor_thrust_max)
         assert np.allclose(rotors, expected, rtol=1e-10, atol=1e-10) and np.allclose(p_ref, ref.at(t))

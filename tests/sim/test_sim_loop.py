@@ -1,5 +1,6 @@
 """The receding-horizon loop: the classical planner crosses an easy world, a failing planner
-brakes and the episode ends cleanly, NaN depth never reaches a planner, reruns are identical."""
+keeps its verified plan, brakes along its path inside the verified part and turns to face the goal,
+the episode ends cleanly, NaN depth never reaches a planner, reruns are identical."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import numpy as np
 import pytest
 
 from e2eplan.expert.stage import settings_of
+from e2eplan.sim.brake import polyline_distance
+from e2eplan.sim.controller import wrap_angle
 from e2eplan.sim.loop import END_REASONS, endpoints, fly, fly_settings, stopping_trajectory
 from e2eplan.sim.planners.base import PlanOutcome, PlannerBase, Trajectory
 from e2eplan.sim.planners.classical import ClassicalPlanner
@@ -47,21 +50,24 @@ def test_classical_crosses_an_easy_world_without_contact(classical_twice):
 def test_same_seed_same_rollout(classical_twice):
     (a, b), _ = classical_twice
     for name in ("time", "position", "velocity", "quaternion", "reference", "plan_time", "plan_objective",
-                 "plan_ok", "plan_coeffs", "plan_durations"):
-        assert np.array_equal(getattr(a, name), getattr(b, name)), name
-    assert a.plan_reason == b.plan_reason and a.plan_action == b.plan_action
+                 "plan_ok", "plan_coeffs", "plan_durations", "plan_latency_used_ms", "plan_state_time", "plan_takeover",
+                 "plan_brake_deviation", "plan_safe_until"):
+        assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
+    assert a.plan_reason == b.plan_reason and a.plan_action == b.plan_action and a.plan_brake == b.plan_brake
     assert (a.flight_time, a.min_clearance, a.end_reason) == (b.flight_time, b.min_clearance, b.end_reason)
 
 
 class Failing(PlannerBase):
-    """Flies a straight trajectory from the first call, then fails every call; the kept trajectory
-    is declared unsafe after ``unsafe_after`` s. Records the depth images it is given."""
+    """Flies a trajectory bending to the side of the goal from the first call, then fails every
+    call; the first trajectory is verified to its end until ``unsafe_after`` s, then only up to
+    ``verified_until`` s. Records the depth images and states it is given."""
 
     name = "failing"
     parts = ("work",)
 
-    def __init__(self, first_ok: bool, unsafe_after: float = 2.5) -> None:
-        self.first_ok, self.unsafe_after, self.depths = first_ok, unsafe_after, []
+    def __init__(self, first_ok: bool, unsafe_after: float = 2.5, verified_until: float = 2.9) -> None:
+        self.first_ok, self.unsafe_after, self.verified_until = first_ok, unsafe_after, verified_until
+        self.depths, self.states, self.first = [], [], None
 
     def reset(self, world_size):
         self.calls = 0
@@ -71,33 +77,60 @@ class Failing(PlannerBase):
 
     def plan(self, depth, state, goal):
         self.depths.append(depth)
+        self.states.append(state)
         self.calls += 1
         if self.first_ok and self.calls == 1:
             d = goal - state.position
+            side = np.array([-d[1], d[0], 0.0]) / np.linalg.norm(d[:2])
             tail = np.zeros((3, 3))
-            tail[0] = state.position + 0.8 * d
-            T = np.array([4.0])
-            c = minco.coefficients(state.head, tail, np.zeros((0, 3)), T)
-            return PlanOutcome(Trajectory(c, T, state.time), True, objective=1.0, latency_ms={"work": 0.1, "total": 0.1})
+            tail[0] = state.position + 0.3 * d + 6.0 * side
+            q = (state.position + 0.05 * d + 3.0 * side)[None]
+            T = np.array([2.0, 2.0])
+            c = minco.coefficients(state.head, tail, q, T)
+            self.first = Trajectory(c, T, state.time)
+            return PlanOutcome(self.first, True, objective=1.0, latency_ms={"work": 0.1, "total": 0.1})
         return PlanOutcome(None, False, "no_path", latency_ms={"work": 0.1, "total": 0.2})
 
-    def trajectory_safe(self, trajectory, t_from):
-        return t_from < self.unsafe_after
+    def safe_until(self, trajectory, t_from):
+        if trajectory is self.first and t_from >= self.unsafe_after:
+            return max(t_from, min(trajectory.t_end, self.verified_until))
+        return super().safe_until(trajectory, t_from)
 
 
-def test_failing_planner_brakes_and_the_episode_ends_cleanly():
+def test_failing_planner_brakes_along_its_path_inside_the_verified_part_then_faces_the_goal():
     p = params("sim.stall_time=4.5", "sim.camera.dropout=0.3")
     s = fly_settings(p)
     pl = Failing(first_ok=True)
     r = fly(easy_world(), pl, 0, s)
     assert r.end_reason == "stalled" and not r.collided and not r.reached
-    assert r.plan_action[0] == "new" and "keep" in r.plan_action and r.plan_action[-1] == "brake"
-    first_brake = r.plan_time[r.plan_action.index("brake")]
+    j = r.plan_action.index("brake")
+    assert r.plan_action[0] == "new" and set(r.plan_action[1:j]) == {"keep"} and set(r.plan_action[j:]) == {"brake"}
+    first_brake = r.plan_time[j]
     assert 2.5 <= first_brake <= 2.5 + 1.0 / s.sim.replan_rate + 1e-9
+    assert r.plan_brake[j] == "path" and set(r.plan_brake[j + 1:]) == {"continue"} and set(r.plan_brake[:j]) == {""}
+    assert r.plan_safe_until[j] == pytest.approx(2.9) and r.plan_brake_deviation[j] <= s.sim.brake_path_tol
+    assert np.isnan(r.plan_brake_deviation[:j]).all() and np.isnan(r.plan_safe_until[0])
+    assert r.plan_reason[0] == "" and set(r.plan_reason[1:]) == {"no_path"}
+    # the flown reference stays on the first plan's path, and comes to rest no later than its point at 2.9 s
+    tr = pl.first
+    times = np.linspace(first_brake, tr.t_end, 3000)
+    path = np.array([tr.at(x) for x in times])
+    after = r.time >= first_brake
+    assert polyline_distance(r.reference[after], path).max() <= s.sim.brake_path_tol + 1e-3
+    stop = r.reference[-1]
+    assert times[np.argmin(np.linalg.norm(path - stop, axis=1))] <= 2.9 + 1e-3
     speed = np.linalg.norm(r.velocity, axis=1)
     assert speed[r.time < first_brake].max() > 1.0 and speed[-1] < 0.05
     acc = np.linalg.norm(np.gradient(r.velocity, r.time, axis=0), axis=1)
-    assert acc[r.time > first_brake + 0.1].max() < s.sim.brake_acc * 1.25
+    assert acc[r.time > first_brake + 0.1].max() < s.planner.limits.a_max * 1.25
+    # stopped, replanning goes on, and the camera turns towards the goal (it looked 90° away)
+    yaw = np.arctan2(2 * (r.quaternion[:, 3] * r.quaternion[:, 2] + r.quaternion[:, 0] * r.quaternion[:, 1]),
+                     1 - 2 * (r.quaternion[:, 1] ** 2 + r.quaternion[:, 2] ** 2))
+    to_goal = np.arctan2(*(r.goal - r.position[-1])[1::-1])
+    k = int(np.searchsorted(r.time, first_brake))
+    assert abs(wrap_angle(yaw[k] - to_goal)) > np.radians(45)
+    assert abs(wrap_angle(yaw[-1] - to_goal)) < np.radians(3)
+    assert abs(wrap_angle(pl.states[-1].yaw - to_goal)) < np.radians(3)  # the planning frame too
     assert np.isnan(r.plan_objective[~r.plan_ok]).all() and list(r.plan_parts_ms) == ["work"]
     # dropout gave NaN pixels; the planner only ever saw finite depth in [near, far]
     cam = s.camera

@@ -94,3 +94,26 @@ def test_hover_recovers_from_a_push_to_within_1cm():
             err.append(np.linalg.norm(s.position - target))
     err = np.array(err)
     assert err.max() < 0.3 and err[int(2.5 * sim.physics_rate):].max() < 0.01, (err.max(), err[-1])
+
+
+def test_a_reference_held_past_its_end_is_held_to_1cm_while_the_yaw_turns():
+    """A minimum-jerk stop ends with a nonzero jerk; held past its end the reference rests there (no
+    jerk feed-forward for ever), so the body settles on it even while the commanded yaw turns."""
+    from e2eplan.frames import yaw_quaternion
+    from e2eplan.sim.loop import Tracker, stopping_trajectory
+
+    sim = SimConfig()
+    stop = stopping_trajectory(np.array([[3.0, 4.0, 2.0], [2.5, 1.0, 0.0], [0.0, 0.0, 0.0]]), 0.0, 4.0)
+    assert np.linalg.norm(stop.at(stop.t_end - 1e-9, 3)) > 1.0  # the end jerk is not small
+    end = stop.at(stop.t_end)
+    with Quadrotor(sim.quadrotor, sim.physics_rate) as q:
+        q.reset(stop.at(0.0), yaw_quaternion(0.38), velocity=stop.at(0.0, 1))
+        tracker = Tracker(sim, 0.38, q.A)
+        n = int((stop.t_end + 2.5) * sim.physics_rate)
+        err = np.empty(n)
+        for k in range(n):
+            s = q.state()
+            rotors, _ = tracker(k / sim.physics_rate, s, stop, np.array([-1.0, 0.2, 0.0]))  # turn ~150°
+            q.step(rotors, s)
+            err[k] = np.linalg.norm(s.position - end)
+    assert err[int((stop.t_end + 1.5) * sim.physics_rate):].max() < 0.01, err[-1]

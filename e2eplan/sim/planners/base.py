@@ -38,22 +38,40 @@ PLANNERS = tuple(k.value for k in PlannerKind)
 
 @dataclass(frozen=True)
 class VehicleState:
-    """What a planner knows of the vehicle at a replan (known localisation; world frame)."""
+    """What a planner knows of the vehicle at a replan (known localisation; world frame).
+
+    With latency in the loop (:mod:`e2eplan.sim.loop`) the kinematic state is the one the tracked
+    reference predicts for the moment the new plan takes over (``time``), while the depth image was
+    taken earlier, at ``camera_position`` / ``camera_quaternion`` (the body's pose at the replan
+    tick). Without latency they coincide up to the tracking error. Observed frames
+    (``Planner.observe``) carry the body's simulated state at the frame.
+    """
 
     time: float
-    """Simulated time, s."""
+    """Simulated time, s, of the state (when a plan made from it takes over)."""
     position: np.ndarray
-    """(3,) body centre = camera centre, m."""
+    """(3,) body centre, m: the planning frame's origin."""
     velocity: np.ndarray
-    """(3,) m/s (simulated)."""
+    """(3,) m/s."""
     acceleration: np.ndarray
-    """(3,) the tracked reference's acceleration, m/s² (the commanded one; a state estimator's
-    accelerometer would give the same up to the tracking error)."""
+    """(3,) m/s² (the reference's: the commanded one; a state estimator's accelerometer would give
+    the same up to the tracking error)."""
     quaternion: np.ndarray
-    """(4,) x, y, z, w body attitude (the depth image was taken at it)."""
+    """(4,) x, y, z, w body attitude at ``time`` (at a replan: the flatness attitude of the
+    predicted acceleration with the planning frame's yaw)."""
     yaw: float
     """Heading of the planning frame, rad: as the expert takes it,
     :func:`e2eplan.frames.heading_of` (velocity, goal − position)."""
+    camera_position: np.ndarray | None = None
+    """(3,) where the depth image was taken (the camera centre = body centre), m; None → ``position``."""
+    camera_quaternion: np.ndarray | None = None
+    """(4,) x, y, z, w body attitude the depth image was taken at; None → ``quaternion``."""
+
+    def __post_init__(self) -> None:
+        if self.camera_position is None:
+            object.__setattr__(self, "camera_position", np.asarray(self.position, dtype=np.float64))
+        if self.camera_quaternion is None:
+            object.__setattr__(self, "camera_quaternion", np.asarray(self.quaternion, dtype=np.float64))
 
     @property
     def head(self) -> np.ndarray:
@@ -136,14 +154,20 @@ class Planner(Protocol):
         """Depth (H, W) m (no return = far; never NaN), the state and the global goal (3,) world."""
         ...
 
+    def safe_until(self, trajectory: Trajectory, t_from: float) -> float:
+        """Simulated time (s) up to which the rest of ``trajectory`` from t_from is verified safe in
+        what the planner knows now: ``trajectory.t_end`` when all of it is, t_from when nothing is."""
+        ...
+
     def trajectory_safe(self, trajectory: Trajectory, t_from: float) -> bool:
-        """Whether the rest of ``trajectory`` from t_from is still safe in what the planner knows."""
+        """Whether the rest of ``trajectory`` from t_from is verified safe: ``safe_until(...) >= t_end``."""
         ...
 
 
 class PlannerBase:
-    """Defaults for the optional parts of :class:`Planner`: nothing to reset or fuse, and no map to
-    check a kept trajectory against (it is kept while it lasts)."""
+    """Defaults for the optional parts of :class:`Planner`: nothing to reset or fuse, and nothing to
+    check a trajectory against (``safe_until`` is its end while some of it is left: kept while it
+    lasts); ``trajectory_safe`` from ``safe_until``."""
 
     name = "planner"
     parts: tuple[str, ...] = ()
@@ -154,8 +178,11 @@ class PlannerBase:
     def observe(self, depth: np.ndarray, state: VehicleState) -> None:
         pass
 
+    def safe_until(self, trajectory: Trajectory, t_from: float) -> float:
+        return trajectory.t_end if t_from < trajectory.t_end else float(t_from)
+
     def trajectory_safe(self, trajectory: Trajectory, t_from: float) -> bool:
-        return t_from < trajectory.t_end
+        return t_from < trajectory.t_end and self.safe_until(trajectory, t_from) >= trajectory.t_end
 
 
 class Stopwatch:

@@ -64,12 +64,31 @@ class ClassicalPlanner(PlannerBase):
         return self.map
 
     def observe(self, depth: np.ndarray, state: VehicleState) -> None:
-        self._map().fuse(depth, state.position, state.quaternion)
+        self._map().fuse(depth, state.camera_position, state.camera_quaternion)
+
+    def safe_until(self, trajectory: Trajectory, t_from: float) -> float:
+        """The map check of the rest of ``trajectory`` (samples ``check_dt`` apart from t_from, the
+        end included, as :meth:`_clear`): its end when every sample is clear, else the time of the
+        last sample before the first unsafe one (t_from when that is the first)."""
+        if t_from >= trajectory.t_end:
+            return float(t_from)
+        points = trajectory.samples(t_from, self.config.check_dt)
+        start = trajectory.at(t_from)
+        if self._clear(points, start):
+            return trajectory.t_end
+        # a prefix of clear samples stays clear when shortened: bisect for the longest one
+        lo, hi = 0, points.shape[0] - 1  # points[:lo + 1] clear (lo = 0: the start is exempt), points[:hi + 1] not
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if self._clear(points[: mid + 1], start):
+                lo = mid
+            else:
+                hi = mid
+        t0 = min(max(t_from, trajectory.t0), trajectory.t_end)
+        return float(min(t0 + lo * self.config.check_dt, trajectory.t_end))
 
     def trajectory_safe(self, trajectory: Trajectory, t_from: float) -> bool:
-        if t_from >= trajectory.t_end:
-            return False
-        return self._clear(trajectory.samples(t_from, self.config.check_dt), trajectory.at(t_from))
+        return t_from < trajectory.t_end and self.safe_until(trajectory, t_from) >= trajectory.t_end
 
     def _clear(self, points: np.ndarray, start: np.ndarray) -> bool:
         """The map check of trajectory samples (P, 3): those farther than two voxels from ``start``
@@ -84,7 +103,7 @@ class ClassicalPlanner(PlannerBase):
         watch = Stopwatch()
         vmap = self._map()
         t = time.perf_counter()
-        vmap.fuse(depth, state.position, state.quaternion)
+        vmap.fuse(depth, state.camera_position, state.camera_quaternion)
         watch.add("map", time.perf_counter() - t)
         st = self.settings
         target, _ = local_goal(state.position, goal, st.horizon)
