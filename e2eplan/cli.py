@@ -279,6 +279,8 @@ def fly_(
     out: Annotated[Path, typer.Option("--out", help="Output rollout (schema e2eplan/rollout).")] = Path("flight.h5"),
     model: Annotated[Optional[Path], typer.Option("--model", help="Model artifact for the learned planners.")] = None,
     png: Annotated[Optional[Path], typer.Option("--png", help="Also draw the flown path over the world's top view.")] = None,
+    latency: Annotated[Optional[str], typer.Option("--latency", help="How plan latency enters the loop: none, fixed (--latency-ms, deterministic) or measured (wall clock). Default: sim.latency.")] = None,
+    latency_ms: Annotated[Optional[float], typer.Option("--latency-ms", help="The fixed latency (ms; the first call's prediction for measured). Default: sim.latency_ms.")] = None,
     preset: PresetOpt = None,
     params: ParamsOpt = None,
     set_: SetOpt = None,
@@ -287,7 +289,7 @@ def fly_(
     """Fly one closed-loop episode (PyBullet quadrotor, depth camera, receding-horizon planner) across a world."""
     from e2eplan.sim import stage
 
-    p = _params(preset, params, set_)
+    p = stage.with_latency(_params(preset, params, set_), latency, latency_ms)
     inputs = [_input(worlds, "--worlds")] + ([] if model is None else [_input(model, "--model")])
     _output(out, inputs)
     if png is not None:
