@@ -157,3 +157,52 @@ def test_stopping_trajectory_stops_at_the_stated_deceleration():
     a = np.array([np.linalg.norm(tr.at(x, 2)) for x in t])
     assert a.max() == pytest.approx(4.0, rel=1e-3)
     assert np.allclose(tr.at(5.0 + T, 1), 0, atol=1e-9) and np.allclose(tr.at(5.0 + T), [3.0 * T / 2, 4.0 * T / 2, 2.0])
+
+
+def test_take_over_keeps_only_a_plan_verified_to_its_end_and_brakes_inside_the_verified_part():
+    from types import SimpleNamespace
+
+    from e2eplan.sim.loop import take_over
+
+    sim = params().sim
+    head = np.array([[0.0, 0, 2], [3.0, 0, 0], [0, 0, 0]])
+    tail = np.array([[12.0, 3.0, 2], [0, 0, 0], [0, 0, 0]])
+    T = np.array([2.0, 2.0])
+    traj = Trajectory(minco.coefficients(head, tail, np.array([[6.0, 0.5, 2.0]]), T), T, 1.0)
+    fail = PlanOutcome(None, False, "gate")
+
+    class Verifier(PlannerBase):
+        def __init__(self, until):
+            self.until = until
+
+        def safe_until(self, trajectory, t_from):
+            return self.until
+
+    new = Trajectory(traj.coeffs, traj.durations, 2.0)
+    assert take_over(PlanOutcome(new, True, objective=1.0), traj, True, 2.0, Verifier(0.0), sim, 8.0).trajectory is new
+    to = take_over(fail, traj, False, 2.0, Verifier(traj.t_end), sim, 8.0)
+    assert (to.action, to.brake, to.trajectory, to.braking) == ("keep", "", traj, False)
+    to = take_over(fail, traj, True, 2.0, Verifier(traj.t_end), sim, 8.0)
+    assert (to.action, to.brake, to.trajectory) == ("brake", "continue", traj)
+    to = take_over(fail, traj, False, 2.0, Verifier(3.2), sim, 8.0)
+    assert (to.action, to.brake, to.braking, to.safe_until) == ("brake", "path", True, 3.2)
+    assert to.trajectory.t0 == 2.0 and to.deviation <= sim.brake_path_tol
+    path = np.array([traj.at(t) for t in np.linspace(2.0, 3.2, 2000)])
+    assert np.linalg.norm(path - to.trajectory.at(to.trajectory.t_end), axis=1).min() < 1e-3
+    # a planner of the older protocol (trajectory_safe only) is still flown safely
+    old = SimpleNamespace(trajectory_safe=lambda tr, t: False)
+    to = take_over(fail, traj, False, 2.0, old, sim, 8.0)
+    assert to.action == "brake" and to.safe_until == 2.0 and to.brake in ("path", "straight")
+    old = SimpleNamespace(trajectory_safe=lambda tr, t: True)
+    assert take_over(fail, traj, False, 2.0, old, sim, 8.0).action == "keep"
+
+
+def test_planner_base_trajectory_safe_follows_safe_until():
+    class Half(PlannerBase):
+        def safe_until(self, trajectory, t_from):
+            return 0.5 * (t_from + trajectory.t_end)
+
+    tr = Trajectory(np.zeros((1, 6, 3)), np.array([2.0]), 1.0)
+    assert not Half().trajectory_safe(tr, 1.0)
+    assert PlannerBase().trajectory_safe(tr, 1.0) and PlannerBase().safe_until(tr, 1.5) == tr.t_end
+    assert not PlannerBase().trajectory_safe(tr, 3.0) and PlannerBase().safe_until(tr, 3.5) == 3.5

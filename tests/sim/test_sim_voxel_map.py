@@ -114,3 +114,39 @@ def test_classical_plan_goes_around_the_column():
     assert signed_distance(WORLD, path, bounds=True).min() >= 0.25
     assert np.isfinite(out.objective) and out.objective > 0
     assert pl.trajectory_safe(tr, 0.0)
+
+
+def test_classical_safe_until_is_the_last_clear_map_sample_before_the_first_blocked_one():
+    from e2eplan.expert.stage import settings_of
+    from e2eplan.sim.planners.base import Trajectory
+
+    p = params()
+    pl = ClassicalPlanner(settings_of(p), p.record_experts, p.sim.classical, CAM)
+    pl.reset(WORLD.size)
+    # the image is fused at its capture pose (camera_position / camera_quaternion), not the state's
+    seen = VehicleState(time=0.0, position=np.array([4.0, 5.0, 1.5]), velocity=np.zeros(3), acceleration=np.zeros(3),
+                        quaternion=yaw_quaternion(0.0), yaw=0.0, camera_position=POSE[0], camera_quaternion=POSE[1])
+    pl.observe(_depth(), seen)
+    reference = _map()
+    reference.fuse(_depth(), *POSE)
+    assert np.array_equal(pl.map.logodds, reference.logodds)
+    # straight through the column (x = 6 ± 0.5) at 1 m/s from x = 2, from t0 = 3 s
+    c = np.zeros((1, 6, 3))
+    c[0, 0], c[0, 1] = (2.0, 5.0, 1.5), (1.0, 0.0, 0.0)
+    tr = Trajectory(c, np.array([8.0]), 3.0)
+    dt = p.sim.classical.check_dt
+    for t_from in (3.0, 4.3):
+        until = pl.safe_until(tr, t_from)
+        # brute force: each sample alone (the start's two voxels exempt), in order
+        times = np.minimum(t_from + dt * np.arange(int(np.ceil((tr.t_end - t_from) / dt)) + 1), tr.t_end)
+        pts = np.array([tr.at(t) for t in times])
+        start = tr.at(t_from)
+        ok = [np.linalg.norm(q - start) <= 2 * pl.map.resolution or pl.map.points_clear(q[None], 0.25) for q in pts]
+        first_bad = ok.index(False)
+        assert first_bad > 0 and until == pytest.approx(times[first_bad - 1])
+        assert 2.0 + (until - 3.0) <= 6.0 - 0.5 - 0.25 + 1e-9  # the verified part keeps the radius from the surface
+        assert not pl.trajectory_safe(tr, t_from)
+    # a trajectory that stops short of the column is verified to its end
+    short = Trajectory(c, np.array([2.5]), 3.0)
+    assert pl.safe_until(short, 3.0) == short.t_end and pl.trajectory_safe(short, 3.0)
+    assert pl.safe_until(short, 9.0) == 9.0 and not pl.trajectory_safe(short, 9.0)  # nothing left
