@@ -299,8 +299,22 @@ class LearnedPlanner:
                            primitive=primitive, cost=float("inf"), energy=0.0, ok=False)
 
 
-def make_gate(common):
-    """The :class:`~e2eplan.model.gate.DepthGate` of a model's ``common`` config (its camera, its drone radius)."""
+def blind_radius(camera, radius: float) -> float:
+    """Distance (m) from the camera within which even a sphere of ``radius`` straight ahead cannot
+    lie wholly inside the view: r / sin(½·min(hfov, vfov)) (0.49 m for the default camera and
+    r = 0.25 m). The gate cannot verify anything closer from one image, so closer samples count as
+    the vehicle's own place (it flew through them under the previous verified plan)."""
+    import math
+
+    half = 0.5 * math.radians(min(camera.hfov_deg, camera.vfov_deg))
+    return float(radius) / math.sin(half)
+
+
+def make_gate(common, **settings):
+    """The :class:`~e2eplan.model.gate.DepthGate` of a model's ``common`` config: its camera, its
+    drone radius, ``self_radius`` 5 % beyond :func:`blind_radius`; ``settings`` override."""
     from e2eplan.model.gate import DepthGate, GateSettings
 
-    return DepthGate(common.camera, GateSettings(radius=float(common.drone_radius)))
+    r = float(common.drone_radius)
+    kw = {"radius": r, "self_radius": max(0.3, 1.05 * blind_radius(common.camera, r)), **settings}
+    return DepthGate(common.camera, GateSettings(**kw))

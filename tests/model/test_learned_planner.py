@@ -153,3 +153,27 @@ def test_spline_baseline_passes_through_the_piece_end_centres():
 def test_wrong_image_size_is_refused():
     with pytest.raises(ValueError, match="depth must be"):
         LearnedPlanner(make_net()).plan(np.zeros((10, 10)), np.zeros(3), np.zeros(3), np.zeros(3))
+
+
+def test_the_real_gate_refuses_every_corridor_through_a_wall_and_passes_open_space():
+    from types import SimpleNamespace
+
+    from e2eplan.model.planner import blind_radius, make_gate
+    from e2eplan.render.camera import Camera
+
+    assert blind_radius(Camera(), 0.25) == pytest.approx(0.25 / np.sin(np.radians(Camera().vfov_deg) / 2))
+    gate = make_gate(SimpleNamespace(camera=Camera(), drone_radius=0.25))
+    assert gate.settings.self_radius == pytest.approx(1.05 * blind_radius(Camera(), 0.25))
+    planner = LearnedPlanner(make_net(), top_k=3, gate=gate)
+    state = (np.array([1.0, 0, 0]), np.zeros(3), np.array([8.0, 0, 0]))
+    open_space = planner.plan(np.full((ARCH.height, ARCH.width), 20.0, np.float32), *state)
+    assert open_space.ok and open_space.gate_safe.all()
+    assert open_space.safe_until == pytest.approx(open_space.durations.sum())
+    wall = planner.plan(np.full((ARCH.height, ARCH.width), 3.0, np.float32), *state)
+    assert not wall.ok and wall.reason == "gate" and not wall.gate_safe.any()
+    # verified up to the wall: the returned trajectory's verified part stays 0.25 m in front of it
+    from e2eplan.traj import poly
+
+    assert 0.0 < wall.safe_until < wall.durations.sum()
+    p = poly.evaluate(wall.coeffs, wall.durations, np.array([wall.safe_until]), 0)[0]
+    assert p[0] + 0.25 <= 3.0 + 1e-9
