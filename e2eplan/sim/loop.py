@@ -259,6 +259,13 @@ def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, wor
     d_last, p_last = math.inf, None
     end_reason, steps = "timeout", 0
     rotors = None
+
+    def apply(call: _Pending, t: float, traj: Trajectory, braking: bool, last_ok: float):
+        """A result's takeover at t → (reference, braking, tick of the last ok call); recorded."""
+        to = take_over(call.outcome, traj, braking, t, planner, sim, acc_max)
+        plans.took_over(call.row, t, to)
+        return to.trajectory, to.braking, (plans.rows["time"][call.row] if to.action == "new" else last_ok)
+
     planner.reset(world.size)
     quad = Quadrotor(qp, sim.physics_rate)
     renderer = make_renderer(sim.camera.renderer, world, cam)
@@ -297,11 +304,7 @@ def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, wor
             # ---- camera, planner, takeover
             t0 = time.perf_counter()
             if pending is not None and k >= pending.step:
-                to = take_over(pending.outcome, traj, braking, t, planner, sim, acc_max)
-                traj, braking = to.trajectory, to.braking
-                plans.took_over(pending.row, t, to)
-                if to.action == "new":
-                    last_ok = plans.rows["time"][pending.row]
+                traj, braking, last_ok = apply(pending, t, traj, braking, last_ok)
                 pending = None
             if k % n_cam == 0:
                 t1 = time.perf_counter()
@@ -323,11 +326,7 @@ def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, wor
                         n_pred = n_used
                     pending = _Pending(row, k + n_used, out)
                     if n_used == 0:
-                        to = take_over(out, traj, braking, t, planner, sim, acc_max)
-                        traj, braking = to.trajectory, to.braking
-                        plans.took_over(row, t, to)
-                        if to.action == "new":
-                            last_ok = t
+                        traj, braking, last_ok = apply(pending, t, traj, braking, last_ok)
                         pending = None
                 else:
                     planner.observe(depth, VehicleState(time=t, position=p, velocity=state.velocity,
