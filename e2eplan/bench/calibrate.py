@@ -85,8 +85,14 @@ def latency_on_images(planner, data, n_calls: int) -> np.ndarray:
 
 def latency_by_flight(params, worlds: str, names: list[str], n_calls: int, max_episodes: int = 64) -> tuple[np.ndarray, list[str]]:
     """(≥ n_calls,) total latency (ms) of the classical planner's calls along flights with
-    ``sim.latency = measured`` on ``names`` (seeds 0, 1, … round robin), and the flights flown."""
+    ``sim.latency = measured`` on ``names`` (seeds 0, 1, … round robin; each flight at most as long
+    as n_calls replans need), and the flights flown."""
+    import dataclasses
+
     v0 = float(params.common.limits.v_max)
+    limit = params.bench.time_limit if params.bench.time_limit > 0 else params.sim.time_limit
+    enough = n_calls / params.sim.replan_rate + 2.0  # s of flight that make n_calls calls (ticks while one is pending skip)
+    params = dataclasses.replace(params, bench=dataclasses.replace(params.bench, time_limit=float(min(limit, enough))))
     ms: list[np.ndarray] = []
     flown: list[str] = []
     for e in range(max_episodes):

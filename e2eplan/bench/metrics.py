@@ -19,11 +19,12 @@ Definitions (shares are fractions in [0, 1]):
   every rate (success, collision, near miss, timeout, stall, replans ok, gate rejections, brakes)
   and ``counts`` (k of n) behind each; ``end_causes``: share of the timeouts and stalls attributed
   to each cause (:data:`e2eplan.bench.io.END_CAUSES`), with ``causes_count`` / ``end_causes_count``
-  beside the shares; ``failures``: every unsuccessful episode under one label (its contact's cause,
+  and the shares' intervals ``causes_ci95`` / ``end_causes_ci95`` beside them; ``failures``: every unsuccessful episode under one label (its contact's cause,
   or its timeout's, or 'other'); ``plan_actions`` and ``plan_reasons``: counts of what the loop did
   at each replan and why calls failed; ``gate_rejection_rate`` (share of replans whose reason is
   'gate'), ``brake_rate`` (share of replans that braked); ``latency_mode`` and ``latency_fixed_ms``
-  (how latency entered the loop; the fixed figure per planner); ``rho``; ``max_speed_mps`` (mean
+  (how latency entered the loop; the fixed figure per planner), ``latency_flight_over_fixed`` (the
+  in-flight p50 over the fixed figure: how well the calibration predicted the flights); ``rho``; ``max_speed_mps`` (mean
   over episodes of the largest speed) and ``open_speed_mps`` (mean speed on open stretches).
 - ``speed_sweep``: per sweep planner and speed limit, on the sweep's seeds (at the main speed limit
   and ρ, the main episodes of those seeds): ``success_rate``, ``episodes``, ``ci95``,
@@ -184,6 +185,8 @@ def planner_metrics(eps: list[Episode], leave_tol: float) -> dict:
         "latency_mode": (eps[0].latency if len({e.latency for e in eps}) == 1 else "mixed") if eps else None,
         "latency_fixed_ms": _f(fixed[0]) if len(fixed) == 1 else None,
         "latency_ms": stats(lat),
+        "latency_flight_over_fixed": (_f(np.percentile(lat, 50) / fixed[0]) if lat.size and len(fixed) == 1 and fixed[0] > 0
+                                      else None),
         "latency_parts_ms": {p: {k: v for k, v in stats(np.concatenate([e.rollout.plan_parts_ms[p] for e in eps if p in e.rollout.plan_parts_ms])).items() if k != "std"}
                              for p in parts},
         "replans": int(lat.size),
@@ -196,8 +199,10 @@ def planner_metrics(eps: list[Episode], leave_tol: float) -> dict:
         "events": {"contact": int(collided.sum()), "near_miss": int(near.sum())},
         "causes": {c: (_f(sum(e.cause == c for e in events) / len(events)) if events else None) for c in CAUSES},
         "causes_count": {c: sum(e.cause == c for e in events) for c in CAUSES},
+        "causes_ci95": {c: ci95(sum(e.cause == c for e in events), len(events)) for c in CAUSES},
         "end_causes": {c: (_f(sum(e.end_cause == c for e in ends) / len(ends)) if ends else None) for c in END_CAUSES},
         "end_causes_count": {c: sum(e.end_cause == c for e in ends) for c in END_CAUSES},
+        "end_causes_ci95": {c: ci95(sum(e.end_cause == c for e in ends), len(ends)) for c in END_CAUSES},
         "failures": dict(sorted(Counter(_failure_label(e) for e in eps if not e.rollout.reached).items(),
                                 key=lambda kv: (-kv[1], kv[0]))),
     }

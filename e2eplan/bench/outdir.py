@@ -7,12 +7,12 @@
   since the folder is replaced as a whole;
 - an ``out`` that contains the working directory;
 - an existing folder holding anything the bench does not write (so ``--out ~`` cannot delete a
-  home folder); the bench's own files and stale temporaries are fine;
+  home folder); the bench's own files, stale temporaries and the files of :data:`KEEP` are fine;
 
 and an ``out`` whose nearest existing ancestor cannot be written (ArtifactError).
 
 :func:`atomic_folder` yields a new empty sibling ``<out>.tmp-<pid>`` to build in. When the block
-completes, an old ``out`` is renamed away (``<out>.old-<pid>``), the new folder renamed into place,
+completes, the files of :data:`KEEP` are copied over from an old ``out``, the old one is renamed away (``<out>.old-<pid>``), the new folder renamed into place,
 and the old one removed; on any exception (SIGINT and SIGTERM included: the CLI raises them in the
 main thread) the temporary folder is removed, the old folder left as it was, and the parent
 folders the call created are removed again. Leftovers of a process killed outright (SIGKILL) are
@@ -31,6 +31,10 @@ from pathlib import Path
 from e2eplan.artifacts import _pid_alive, check_output_dir
 from e2eplan.errors import ConfigError
 
+KEEP = (".gitignore",)
+"""Files of an old output folder that are not the bench's but belong there (DVC writes the outputs'
+``.gitignore`` beside them): allowed in it, and carried into the new folder."""
+
 
 def _inside(child: Path, parent: Path) -> bool:
     return child == parent or parent in child.parents
@@ -48,7 +52,7 @@ def check_out_folder(out: str | os.PathLike, inputs: Mapping[str, str | os.PathL
     if _inside(Path(os.path.realpath(os.getcwd())), real):
         raise ConfigError(f"{option} {out}: contains the working directory; give an output folder below it or elsewhere")
     if real.is_dir():
-        allowed = set(outputs)
+        allowed = set(outputs) | set(KEEP)
         for entry in sorted(real.iterdir(), key=lambda e: e.name):
             stale = entry.name.startswith(".") and ".tmp" in entry.name
             if entry.is_dir() or (entry.name not in allowed and not stale):
@@ -100,6 +104,9 @@ def atomic_folder(out: str | os.PathLike) -> Iterator[Path]:
             shutil.rmtree(tmp)
         tmp.mkdir()
         yield tmp
+        for name in KEEP:
+            if (out / name).is_file() and not (tmp / name).exists():
+                shutil.copy2(out / name, tmp / name)
         if out.exists():
             os.rename(out, old)
             try:

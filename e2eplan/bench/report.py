@@ -5,7 +5,6 @@ the learned planner loses (every number comes from metrics.json; sentences in
 
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 
@@ -132,7 +131,10 @@ def write_report(path: str | os.PathLike, m: dict, episodes: list[Episode], para
         L += ["", "Timed in the bench's process on one torch thread after two warm-up calls (e2eplan/bench/calibrate.py): "
               "the learned planners on test-split images (their cost hardly depends on the scene), the classical planner "
               "along flights on the val worlds (its cost depends on the map it has built and the search it needs). "
-              "One figure per planner serves every point of the speed sweep.", ""]
+              "One figure per planner serves every point of the speed sweep. In flight (the episodes' own wall-clock "
+              "latencies, with " + f"{run['workers']} episode(s) in parallel) the p50 was "
+              + ", ".join(f"{p} {_num(cl[p]['latency_ms']['p50'], '.2f')} ms ({_num(cl[p].get('latency_flight_over_fixed'), '.2f')}× "
+                          "the fixed figure)" for p in cal if p in cl) + ".", ""]
 
     L += ["### Latency by part (ms: mean / p50 / p95)", "", "| planner | part | mean | p50 | p95 |", "|---|---|---|---|---|"]
     for p, c in cl.items():

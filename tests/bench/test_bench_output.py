@@ -81,7 +81,7 @@ def test_out_folder_checks(bench_data, tmp_path):
     out = tmp_path / "bench"
     assert check_out_folder(out, _inputs(bench_data), OUTPUTS) == out and not out.exists()
     out.mkdir()
-    for name in OUTPUTS + (".metrics.json.tmp", ".rollouts.h5.tmp-99999999"):
+    for name in OUTPUTS + (".metrics.json.tmp", ".rollouts.h5.tmp-99999999", ".gitignore"):
         (out / name).write_text("old")
     assert check_out_folder(out, _inputs(bench_data), OUTPUTS) == out  # an earlier bench folder: fine
     (out / "notes.txt").write_text("mine")
@@ -126,10 +126,12 @@ def test_atomic_folder_replaces_only_at_the_end(tmp_path):
                 (tmp / "metrics.json").write_text("new")
                 raise exc()
         assert (out / "metrics.json").read_text() == "old" and _siblings(out) == []
+    (out / ".gitignore").write_text("/rollouts.h5\n")  # DVC's, beside its outputs
     with atomic_folder(out) as tmp:
         (tmp / "metrics.json").write_text("new")
         assert (out / "metrics.json").read_text() == "old"  # still the old one while building
     assert (out / "metrics.json").read_text() == "new" and _siblings(out) == []
+    assert (out / ".gitignore").read_text() == "/rollouts.h5\n"  # carried over
 
 
 def test_leftovers_of_a_killed_run_are_cleaned(tmp_path):
