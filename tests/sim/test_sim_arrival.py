@@ -27,9 +27,9 @@ def _fly(gate: bool, latency: str):
     seed = next(k for k in range(40) if abs(np.diff([e[0] for e in endpoints(world, k, s)]))[0] > 5.5)
     g = None
     if gate:
-        from e2eplan.model.gate import DepthGate, GateSettings
+        from e2eplan.model.planner import make_gate
 
-        g = DepthGate(p.common.camera, GateSettings(radius=p.common.drone_radius))
+        g = make_gate(p.common)  # as LearnedPlanner.from_files / load_learned build it
     lp = LearnedPlanner(model_cases().make_net(), top_k=3, pieces=p.common.pieces, lam=p.common.lam,
                         horizon=p.common.horizon, gate=g)
     pl = LearnedSimPlanner(lp, "learned", p.common.horizon)
@@ -58,8 +58,9 @@ def test_the_learned_planner_flies_the_last_metres_to_rest_at_the_goal(latency):
     _check_arrival(*_fly(gate=False, latency=latency))
 
 
-@pytest.mark.xfail(strict=True, reason="depth gate defaults (issue 19, report of helper 'loop'): a sample's sphere "
-                   "leaves the 96-px view (±31° vertically) closer than ~0.49 m, so samples between self_radius 0.3 m "
-                   "and that are UNKNOWN within unknown_range, unsafe: every plan from the camera fails 'gate'")
+@pytest.mark.xfail(strict=True, reason="depth gate (issue 19; report of helper 'loop'): make_gate's self_radius "
+                   "(1.05 r/sin(½ vfov) = 0.51 m) holds on the optical axis only; the arrival trajectory climbs, and "
+                   "its sample 0.56 m out, 0.06 m above the axis, leaves the ±31° view: UNKNOWN within unknown_range, "
+                   "so every call fails 'gate' and the episode stalls at the start")
 def test_the_learned_planner_with_its_depth_gate_flies_the_last_metres():
     _check_arrival(*_fly(gate=True, latency="fixed"))
