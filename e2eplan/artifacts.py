@@ -32,6 +32,7 @@ import contextlib
 import hashlib
 import json
 import os
+import tempfile
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -193,6 +194,31 @@ def content_sha256(f: h5py.File) -> str:
     return _hashes(f)[0]
 
 
+_RECOMPUTED: dict[tuple, str] = {}
+"""File identity (real path, device, inode, size, mtime) → the content hash recomputed from its
+bytes by a verifying reader in this process (what :func:`input_record` records)."""
+
+
+def _identity(path: str | os.PathLike) -> tuple | None:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return (os.path.realpath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def verified_content_sha256(f: h5py.File) -> str:
+    """The content hash recomputed from the bytes of the open file ``f`` (from the verification a
+    reader just ran when there was one, else computed now)."""
+    key = _identity(f.filename)
+    if key is not None and key in _RECOMPUTED:
+        return _RECOMPUTED[key]
+    content = _hashes(f, f.filename)[0]
+    if key is not None:
+        _RECOMPUTED[key] = content
+    return content
+
+
 def object_sha256(f: h5py.File) -> dict[str, str]:
     """One SHA-256 per dataset (values, dtype, shape, attributes) and per group's attributes."""
     return _hashes(f)[1]
@@ -220,6 +246,9 @@ def hash_problems(f: h5py.File, where: str = "") -> list[str]:
     """What changed since the file was written: each dataset or attribute set whose hash differs."""
     stored_content = f.attrs.get("content_sha256")
     content, objects = _hashes(f, where)
+    key = _identity(f.filename)
+    if key is not None:
+        _RECOMPUTED[key] = content
     problems: list[str] = []
     stored = _stored_objects(f)
     if stored:
@@ -270,10 +299,16 @@ def write_dataset(group: h5py.Group, name: str, data: Any, **kwargs: Any) -> h5p
 
 
 def input_record(path: str | os.PathLike) -> dict[str, str]:
-    """Provenance record of an input artifact: its path and its stored content hash."""
+    """Provenance record of an input artifact: its path and the content hash of its bytes as read
+    (recomputed, or taken from the verification a reader in this process ran on the same file;
+    never the stored attribute, which a changed file would still carry)."""
     path = Path(path)
-    with h5py.File(path, "r") as f:
-        return {"path": str(path), "content_sha256": str(f.attrs.get("content_sha256", ""))}
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise ArtifactError(f"{path}: cannot read the input for its provenance record ({_h5_reason(exc)})") from None
+    with f:
+        return {"path": str(path), "content_sha256": verified_content_sha256(f)}
 
 
 def _pid_alive(pid: int) -> bool:
@@ -315,8 +350,8 @@ def check_output(
     path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = (), *, option: str = "--out"
 ) -> Path:
     """Refuse an output path before any work: an existing directory, one of the inputs, or a
-    place where no file can be created (ConfigError for the first two, exit 2; ArtifactError
-    otherwise). Creates missing parent directories, as the writer would."""
+    place where no file can be created (ConfigError, exit 2; the last an
+    :class:`~e2eplan.errors.OutputPathError`). Creates missing parent directories, as the writer would."""
     from e2eplan.errors import ConfigError
 
     path = Path(path)
@@ -333,19 +368,40 @@ def check_output(
     return path
 
 
-def check_output_dir(path: str | os.PathLike, *, option: str = "--out") -> Path:
-    """Refuse an output folder before any work, creating nothing: an existing file (ConfigError,
-    exit 2), or a folder whose nearest existing ancestor cannot be written (ArtifactError)."""
-    from e2eplan.errors import ConfigError
+def check_output_dir(path: str | os.PathLike, *, option: str = "--out", inputs: Iterable[str | os.PathLike] = (),
+                     owned: Iterable[str] | None = None) -> Path:
+    """Refuse an output folder before any work, leaving nothing behind (ConfigError, exit 2): an
+    existing file; a folder that is or holds one of ``inputs``; with ``owned`` (the names the stage
+    writes there) an existing folder holding anything else, since the stage replaces it; a folder
+    whose nearest existing ancestor cannot be written (OutputPathError: a folder is made there
+    and removed again, so a file system that refuses writes is caught too)."""
+    from e2eplan.errors import ConfigError, OutputPathError
 
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise ConfigError(f"{option} {path}: exists and is not a directory; this stage writes a folder")
+    real = Path(os.path.realpath(path))
+    for inp in inputs:
+        if inp is not None and (real == Path(os.path.realpath(inp)) or real in Path(os.path.realpath(inp)).parents):
+            raise ConfigError(f"{option} {path}: holds {inp}, which the stage reads or writes; it replaces this folder, "
+                              "so give one that holds none of its files")
+    if owned is not None and real.is_dir():
+        extra = sorted(e.name for e in real.iterdir() if e.name not in set(owned))
+        if extra:
+            raise ConfigError(f"{option} {path}: holds {extra[0]!r}, which this stage does not write; it replaces the "
+                              "folder, so give a new folder or one it wrote")
     base = path.absolute()
     while not base.exists():
         base = base.parent
-    if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
-        raise ArtifactError(f"{option} {path}: cannot write there ({base} is not a writable directory)")
+    probe = None
+    try:
+        if base.is_dir():
+            probe = Path(tempfile.mkdtemp(prefix=f".{path.name or 'out'}.probe-", dir=base))
+    except OSError:
+        probe = None
+    if probe is None:
+        raise OutputPathError(f"{option} {path}: cannot write there ({base} is not a writable directory)")
+    probe.rmdir()
     return path
 
 
@@ -357,7 +413,9 @@ def _probe_writable(directory: Path, shown: Path, option: str) -> None:
         probe.touch()
         probe.unlink()
     except OSError as exc:
-        raise ArtifactError(f"{option} {shown}: cannot write there ({exc.strerror or exc})") from None
+        from e2eplan.errors import OutputPathError
+
+        raise OutputPathError(f"{option} {shown}: cannot write there ({exc.strerror or exc})") from None
 
 
 @contextlib.contextmanager
@@ -477,7 +535,7 @@ def open_artifact(path: str | os.PathLike, schema: Schema | str, *, verify: bool
 def artifact_problems(f: h5py.File, schema: Schema, where: str = "") -> list[str]:
     """Everything wrong with an open artifact of ``schema``: dataset shapes and dtypes, the
     schema's value checks, then the hashes (which name each dataset whose bytes changed)."""
-    problems = dataset_problems(f, schema)
+    problems = dataset_problems(f, schema) + config_problems(f)
     unreadable: OSError | None = None
     if not problems and schema.validate is not None:
         try:
@@ -486,7 +544,7 @@ def artifact_problems(f: h5py.File, schema: Schema, where: str = "") -> list[str
             problems.append(str(exc).split(": ", 1)[-1])
         except OSError as exc:  # a corrupted chunk: the hash pass below names the dataset
             unreadable = exc
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
             problems.append(f"malformed content ({type(exc).__name__}: {' '.join(str(exc).split())})")
     try:
         problems += hash_problems(f, where)
@@ -499,8 +557,27 @@ def artifact_problems(f: h5py.File, schema: Schema, where: str = "") -> list[str
 
 
 def artifact_config(f: h5py.File) -> dict[str, Any]:
-    """The resolved configuration stored in an artifact."""
-    return json.loads(f.attrs["config"])
+    """The resolved configuration stored in an artifact (ArtifactError naming the file and the
+    attribute when it is missing or not a JSON mapping)."""
+    try:
+        config = json.loads(f.attrs["config"])
+    except (KeyError, TypeError, ValueError):
+        raise ArtifactError(f"{f.filename}: root attribute 'config' is missing or not JSON") from None
+    if not isinstance(config, dict):
+        raise ArtifactError(f"{f.filename}: root attribute 'config' is not a JSON mapping")
+    return config
+
+
+def config_problems(f: h5py.File) -> list[str]:
+    """The stored ``config`` against its ``config_sha256`` (the content hash leaves provenance out,
+    so this is what covers the configuration a reader takes settings from)."""
+    raw = f.attrs.get("config")
+    if raw is None:
+        return []
+    text = raw.decode(errors="replace") if isinstance(raw, bytes) else str(raw)
+    if f.attrs.get("config_sha256") != hashlib.sha256(text.encode()).hexdigest():
+        return ["root attribute 'config' changed since written (config_sha256 does not match it)"]
+    return []
 
 
 def dataset_problems(f: h5py.File, schema: Schema) -> list[str]:
@@ -579,10 +656,8 @@ def describe_file(path: str | os.PathLike) -> dict[str, Any]:
                 problems.append(f"schema_version {attrs['schema_version']!r} is not an integer")
             elif version != schema.version:
                 problems.append(f"schema version {version}, this e2eplan reads {schema.version}")
-        if attrs["config"] is not None:
-            cfg_hash = hashlib.sha256(str(attrs["config"]).encode()).hexdigest()
-            if attrs["config_sha256"] != cfg_hash:
-                problems.append("config_sha256 does not match the stored config")
+        if schema is None:
+            problems += config_problems(f)
         if schema is not None:
             problems += artifact_problems(f, schema, str(path))
         else:

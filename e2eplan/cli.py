@@ -68,9 +68,21 @@ SetOpt = Annotated[
 WorkersOpt = Annotated[
     int, typer.Option("--workers", min=1, help="Local worker processes (spawn pool); the result does not depend on it.")
 ]
+def _scheduler_address(value: str | None) -> str | None:
+    """``--scheduler``: a Dask address (tcp://host:port; tls, ucx, ws, wss, inproc), refused up front (exit 2)."""
+    import re
+
+    if value is None:
+        return None
+    m = re.fullmatch(r"(?:tcp|tls|ucx|ws|wss)://(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+)(?::(\d{1,5}))?/?|inproc://\S+", value)
+    if m is None or (m.group(1) is not None and not 0 < int(m.group(1)) < 65536):
+        raise typer.BadParameter(f"{value!r} is not a Dask scheduler address (tcp://host:port)")
+    return value
+
+
 SchedulerOpt = Annotated[
     Optional[str],
-    typer.Option("--scheduler", help="Dask scheduler address (tcp://host:port): run the shards on that cluster instead."),
+    typer.Option("--scheduler", callback=_scheduler_address, help="Dask scheduler address (tcp://host:port): run the shards on that cluster instead."),
 ]
 DebugOpt = Annotated[bool, typer.Option("--debug", help="Show the full traceback on errors.")]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")]
@@ -91,6 +103,49 @@ def _output(path: Path, inputs=(), *, option: str = "--out") -> Path:
     from e2eplan.artifacts import check_output
 
     return check_output(path, inputs, option=option)
+
+
+def _device(value: str | None) -> str | None:
+    """``--device``: a torch device this machine has (cpu, cuda, cuda:N, mps), refused up front (exit 2)."""
+    if value is None:
+        return None
+    import torch
+
+    try:
+        dev = torch.device(value)
+    except (RuntimeError, TypeError, ValueError):
+        raise ConfigError(f"--device {value}: not a torch device (cpu, cuda, cuda:N)") from None
+    if dev.type == "cuda":
+        n = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if n == 0:
+            raise ConfigError(f"--device {value}: CUDA is not available on this machine (use --device cpu)")
+        if dev.index is not None and dev.index >= n:
+            raise ConfigError(f"--device {value}: this machine has CUDA devices 0..{n - 1}")
+    elif dev.type == "mps" and not torch.backends.mps.is_available():
+        raise ConfigError(f"--device {value}: MPS is not available on this machine (use --device cpu)")
+    elif dev.type not in ("cpu", "cuda", "mps"):
+        raise ConfigError(f"--device {value}: training runs on cpu, cuda or mps")
+    return value
+
+
+def _live(live: Path | None, out: Path, inputs) -> Path:
+    """The training-curves folder (``--live``, default ``<out stem>_live``), checked before any work:
+    not a file, holding no input nor ``--out``, and when it exists nothing but curves (it is replaced)."""
+    from e2eplan.artifacts import check_output_dir
+    from e2eplan.train.stage import default_live_dir
+
+    return check_output_dir(default_live_dir(out) if live is None else live, option="--live", inputs=[*inputs, out],
+                            owned=("plots", "metrics.json"))
+
+
+def _quiet_pybullet() -> None:
+    """Import PyBullet with its build-time banner silenced, so that an error is the only line on stderr."""
+    try:
+        from e2eplan.render.pybullet_renderer import import_pybullet
+
+        import_pybullet()
+    except ImportError:  # pragma: no cover - the simulator's own import names what is missing
+        pass
 
 
 def _picture(artifact: Path, png: Path, draw) -> None:
@@ -273,9 +328,9 @@ def aggregate(
 @app.command("fly")
 def fly_(
     worlds: WorldsOpt = Path("worlds.h5"),
-    world: Annotated[str, typer.Option("--world", help="Name of the world to fly in (e.g. world_0007).")] = ...,
+    world: Annotated[str, typer.Option("--world", help="The world to fly in, by name (e.g. world_0007) or index (0, 1, ...).")] = ...,
     planner: Annotated[str, typer.Option("--planner", help="classical, learned or learned-noopt.")] = "classical",
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Episode seed: picks the start edge, start and goal (and camera noise).")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, max=2**63 - 1, help="Episode seed: picks the start edge, start and goal (and camera noise).")] = 0,
     out: Annotated[Path, typer.Option("--out", help="Output rollout (schema e2eplan/rollout).")] = Path("flight.h5"),
     model: Annotated[Optional[Path], typer.Option("--model", help="Model artifact for the learned planners.")] = None,
     png: Annotated[Optional[Path], typer.Option("--png", help="Also draw the flown path over the world's top view.")] = None,
@@ -285,8 +340,10 @@ def fly_(
     params: ParamsOpt = None,
     set_: SetOpt = None,
     debug: DebugOpt = False,
+    quiet: QuietOpt = False,
 ) -> None:
     """Fly one closed-loop episode (PyBullet quadrotor, depth camera, receding-horizon planner) across a world."""
+    _quiet_pybullet()
     from e2eplan.sim import stage
 
     p = stage.with_latency(_params(preset, params, set_), latency, latency_ms)
@@ -294,6 +351,7 @@ def fly_(
     _output(out, inputs)
     if png is not None:
         _output(png, [*inputs, out], option="--png")
+    world = _world_name(worlds, world)
     path = stage.main(p, inputs[0], world, planner, seed, out, model=model, png=png)
     if png is not None:
         _done(png)
@@ -332,6 +390,8 @@ def train(
     _output(out, inputs)
     if png is not None:
         _output(png, [*inputs, out], option="--png")
+    _live(live, out, inputs)
+    _device(device)
     from e2eplan.train import stage
 
     path = stage.main(p, datasets, primitives, worlds, mode_, out, init=init, live=live, device=device, quiet=quiet)
@@ -365,8 +425,10 @@ def bench(
 
     from e2eplan.artifacts import check_output_dir
 
+    _quiet_pybullet()
     p = _params(preset, params, set_)
     check_output_dir(out)
+    _check_models(p, model, baseline)
     path = stage.main(p, _input(worlds, "--worlds"), _input(dataset, "--dataset"), _input(primitives, "--primitives"),
                       _input(model, "--model"), _input(baseline, "--baseline"), out, workers=workers, scheduler=scheduler, quiet=quiet)
     _done(path)
@@ -473,6 +535,24 @@ def _print_info(info: dict) -> None:
     if info["summary"]:
         console.print_json(json.dumps(info["summary"], default=_json_default))
     console.print("[green]valid[/green]" if info["valid"] else "[red]invalid[/red]: " + "; ".join(info["problems"]))
+
+
+def _check_models(p, *models: Path) -> None:
+    """Refuse, before any work, a model file that fails its checks or whose training settings the
+    run contradicts (``common.pieces``, ``lam``, ``camera``, ...; the speed limit and ρ are the bench's)."""
+    from e2eplan.model.io import check_settings, read_model_file, trained_common
+
+    for m in models:
+        if m.exists():
+            check_settings(trained_common(read_model_file(m)), p.common, m, allow=("limits.v_max", "rho"))
+
+
+def _world_name(worlds: Path, world: str) -> str:
+    """``fly --world`` as a name of the worlds file: a name, or an index like ``inspect --world``."""
+    from e2eplan.world.io import read_worlds
+
+    names = [r.name for r in read_worlds(worlds)]
+    return names[_world_index(worlds, names, world)]
 
 
 def _world_index(file: Path, names: list[str], world: str | None) -> int | None:

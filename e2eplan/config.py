@@ -18,6 +18,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
+import re
 import textwrap
 import types
 import typing
@@ -190,8 +191,11 @@ def _coerce(key: str, tp: Any, value: Any) -> Any:
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
-                return int(value)
-            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+                value = int(value)
+            else:
+                raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        if not -(2**63) <= value < 2**63:  # seeds and counts are stored as int64
+            raise ConfigError(f"{key}: {value} does not fit a 64-bit integer")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -313,8 +317,13 @@ def preset_names() -> list[str]:
     return sorted(p.stem for p in PRESETS_DIR.glob("*.yaml"))
 
 
+_YAML12_FLOAT = re.compile(r"[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?")
+"""A YAML 1.2 float such as ``1e9`` or ``5E-3``, which YAML 1.1 (PyYAML) reads as a string (it wants ``1.0e9``)."""
+
+
 def parse_set(item: str) -> tuple[list[str], Any]:
-    """``section.key=value`` → (["section", "key"], value parsed as YAML)."""
+    """``section.key=value`` → (["section", "key"], value parsed as YAML; a number written as
+    ``1e9`` or ``5E-3`` is a float, as in YAML 1.2)."""
     if "=" not in item:
         raise ConfigError(f"--set {item!r}: expected section.key=value")
     key, raw = item.split("=", 1)
@@ -325,6 +334,8 @@ def parse_set(item: str) -> tuple[list[str], Any]:
         value = yaml.safe_load(raw) if raw.strip() else ""
     except yaml.YAMLError:
         value = raw
+    if isinstance(value, str) and value == raw.strip() and _YAML12_FLOAT.fullmatch(value):
+        value = float(value)
     return parts, value
 
 

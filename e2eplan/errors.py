@@ -1,4 +1,4 @@
-"""Errors the CLI turns into one line on stderr (exit 1)."""
+"""Errors the CLI turns into one line on stderr: ConfigError exit 2 (a bad value or path), the others exit 1."""
 
 
 class E2eplanError(Exception):
@@ -11,3 +11,12 @@ class ConfigError(E2eplanError):
 
 class ArtifactError(E2eplanError):
     """A missing, truncated or mismatched artifact (schema, version, settings)."""
+
+
+class OutputPathError(ConfigError, ArtifactError):
+    """An output path where nothing can be written (``--out /proc/x``, a folder below a file): a
+    usage error (exit 2), and an ArtifactError as callers of earlier versions caught it."""
+
+
+class BusyError(ConfigError):
+    """An output another running process is writing (its lock file names the process): exit 2."""

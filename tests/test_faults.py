@@ -196,7 +196,7 @@ BAD_PATHS = [
     ("out is the input", ["record-experts", "--worlds", "worlds.h5", "--out", "worlds.h5"], 2, "--out worlds.h5: is also an input"),
     ("out is an input of render", ["render-dataset", "--out", "experts.h5"], 2, "--out experts.h5: is also an input"),
     ("out is a directory", ["record-experts", "--worlds", "worlds.h5", "--out", "adir"], 2, "--out adir: is a directory"),
-    ("out under a file", ["record-experts", "--worlds", "worlds.h5", "--out", "worlds.h5/x.h5"], 1, "--out worlds.h5/x.h5: cannot write there"),
+    ("out under a file", ["record-experts", "--worlds", "worlds.h5", "--out", "worlds.h5/x.h5"], 2, "--out worlds.h5/x.h5: cannot write there"),
     ("png unwritable", ["build-primitives", "--out", "new.h5", "--png", "adir"], 2, "--png adir: is a directory"),
     ("range error names the key", ["record-experts", "--worlds", "worlds.h5", "--out", "new.h5", "--set", "common.limits.v_max=-1"], 2, "common.limits.v_max: must be > 0"),
 ]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import copy
 import logging
 import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -74,10 +75,32 @@ def _check_init(net: PlannerNet, init: Path, k: int, n_points: int, camera, prim
         raise ArtifactError(f"{init}: the --init model was trained with another primitive library than {primitives.shape[0]} primitives given")
 
 
-def main(params: Params, dataset: str | os.PathLike, primitives: str | os.PathLike, worlds: str | os.PathLike, mode: Mode | str,
-         out: str | os.PathLike, *, init: str | os.PathLike | None = None, live: str | os.PathLike | None = None,
-         device: str | None = None, quiet: bool = False) -> Path:
-    """Train one mode and write the model to ``out`` (rank 0 under DDP). Returns ``out``."""
+def main(params: Params, dataset, primitives, worlds, mode: Mode | str, out: str | os.PathLike, *,
+         live: str | os.PathLike | None = None, **kwargs) -> Path:
+    """Train one mode and write the model to ``out`` (rank 0 under DDP; ``init``, ``device``, ``quiet``
+    as :func:`_train`). Returns ``out``.
+
+    Rank 0 holds ``<out>.lock`` and ``<live>.lock`` (:func:`e2eplan.lock.output_lock`) while it runs:
+    a second run on the same output is refused (BusyError, exit 2), so two runs never interleave
+    their curves. A run that fails leaves no curves folder without curves."""
+    if os.environ.get("RANK", "0") != "0":
+        return _train(params, dataset, primitives, worlds, mode, out, live=live, **kwargs)
+    from e2eplan.lock import output_lock
+
+    live_dir = Path(live) if live is not None else default_live_dir(out)
+    with output_lock(out), output_lock(live_dir, option="--live"):
+        try:
+            return _train(params, dataset, primitives, worlds, mode, out, live=live, **kwargs)
+        except BaseException:
+            if live_dir.is_dir() and not any(live_dir.rglob("*.tsv")):
+                shutil.rmtree(live_dir, ignore_errors=True)
+            raise
+
+
+def _train(params: Params, dataset: str | os.PathLike, primitives: str | os.PathLike, worlds: str | os.PathLike, mode: Mode | str,
+           out: str | os.PathLike, *, init: str | os.PathLike | None = None, live: str | os.PathLike | None = None,
+           device: str | None = None, quiet: bool = False) -> Path:
+    """The training run behind :func:`main` (no lock)."""
     mode = Mode(mode)
     cfg: TrainConfig = params.train
     common = params.common
