@@ -13,16 +13,22 @@ the sphere), y/z likewise; its **footprint** is every pixel that rectangle meets
 - **BLOCKED** when z − r ≥ near and some depth in the footprint's part inside the image is a return
   (d < far) with d < z + r: a surface lies in front of the sphere's back, so the sphere is occupied
   or hidden behind it;
+- **PARTIAL** when z − r ≥ near, z + r ≤ far, the sphere's centre is in view but its footprint
+  leaves the image, and its visible part is free (d ≥ z + r): seen, but not whole;
 - **UNKNOWN** otherwise: too close (z − r < near, behind the camera included), beyond range
-  (z + r > far) or a footprint that leaves the image, with nothing blocking in its visible part.
+  (z + r > far) or a centre out of view, with nothing blocking in the footprint's visible part.
 
 With ``memory`` > 1, :meth:`DepthGate.push` keeps the last frames in their own poses, and a
-sample UNKNOWN in the newest is FREE when an older frame finds it FREE (the world assumed static);
-an older frame never touches a sample the newest finds FREE or BLOCKED.
+sample UNKNOWN or PARTIAL in the newest is FREE when an older frame finds it FREE (the world
+assumed static); an older frame never touches a sample the newest finds FREE or BLOCKED.
 
 A sample is **unsafe** when BLOCKED, or UNKNOWN closer than ``unknown_range`` to the camera centre
-unless within ``self_radius`` of it (the vehicle's own place). An UNKNOWN sample farther than
-``unknown_range`` is allowed and flags :attr:`GateResult.unknown`. ``safe_until`` is the time of the
+unless within ``self_radius`` of it (the vehicle's own place); PARTIAL counts as UNKNOWN unless
+``partial_view`` (default), which allows it. Why: a sphere of 0.25 m within ~1 m of the camera
+rarely fits the 62° vertical view of the default camera whole, so a trajectory that climbs or
+turns slightly would otherwise never pass near the vehicle; what such a sphere loses is a sliver
+beyond the image border, which the previous frames (taken from farther back) saw. An UNKNOWN (or
+allowed PARTIAL) sample farther than ``unknown_range`` is allowed and flags :attr:`GateResult.unknown`. ``safe_until`` is the time of the
 last sample before the first unsafe one (the first checked time when that is unsafe), the checked
 end when none is. BLOCKED by the visible part of a footprint that leaves the image (rather than
 UNKNOWN, which far away would pass) keeps the verdict monotone: for a sample in front of the near
@@ -54,7 +60,7 @@ from e2eplan.frames import quaternion_to_rotation, yaw_rotation
 from e2eplan.render.camera import R_BODY_OPTICAL, Camera, check_pose
 from e2eplan.traj import poly
 
-FREE, UNKNOWN, BLOCKED = 0, 1, 2
+FREE, UNKNOWN, BLOCKED, PARTIAL = 0, 1, 2, 3
 """Codes of :meth:`DepthGate.sample_status`."""
 
 BAND = 1
@@ -81,6 +87,8 @@ class GateSettings:
     """Seconds between samples along each trajectory."""
     horizon: float = 0.0
     """Seconds checked from t_from (0: to the end)."""
+    partial_view: bool = True
+    """Allow PARTIAL samples (centre in view, visible part free, a sliver beyond the border)."""
     memory: int = 1
     """Depth frames :meth:`DepthGate.push` keeps (1: the newest only); older ones, in their own
     poses, may turn a sample unknown in the newest into free (never the reverse)."""
@@ -319,11 +327,11 @@ class DepthGate:
         status = self._status(self._frames[0][0], p, reference)
         R0, t0 = self._frames[0][1:]
         for tables, R, t in self._frames[1:]:
-            ask = status == UNKNOWN
+            ask = (status == UNKNOWN) | (status == PARTIAL)
             if not ask.any():
                 break
             p_old = (R @ R0.T) @ (p[:, ask] - t0[:, None]) + t[:, None]  # newest optical → world → that frame's
-            status[ask] = np.where(self._status(tables, p_old, reference) == FREE, FREE, UNKNOWN)
+            status[ask] = np.where(self._status(tables, p_old, reference) == FREE, FREE, status[ask])
         return status
 
     def _status(self, tables: np.ndarray, p: np.ndarray, reference: bool) -> np.ndarray:
@@ -337,9 +345,14 @@ class DepthGate:
             dmin = self._footprint_min(u0, u1, v0, v1, tables)
         back = z + r
         inside = (u0 >= 0) & (v0 >= 0) & (u1 < cam.width) & (v1 < cam.height)
-        free = projectable & inside & (back <= cam.far) & (dmin >= back)
+        in_range = back <= cam.far
+        free = projectable & inside & in_range & (dmin >= back)
         blocked = projectable & (dmin < back) & (dmin < cam.far)
-        return np.where(free, FREE, np.where(blocked, BLOCKED, UNKNOWN)).astype(np.int8)
+        zs = np.where(projectable, z, 1.0)
+        uc, vc = cam.fx * x / zs + cam.cx, cam.fy * y / zs + cam.cy
+        centre_in = (uc >= 0.0) & (uc < cam.width) & (vc >= 0.0) & (vc < cam.height)
+        partial = projectable & ~inside & in_range & centre_in & ~blocked
+        return np.where(free, FREE, np.where(blocked, BLOCKED, np.where(partial, PARTIAL, UNKNOWN))).astype(np.int8)
 
     # ------------------------------------------------------------------ trajectories
 
@@ -370,10 +383,10 @@ class DepthGate:
 def verdict(status: np.ndarray, distance: np.ndarray, times: np.ndarray, start: np.ndarray,
             end: np.ndarray, settings: GateSettings) -> GateResult:
     """Per-sample status and distance to the camera centre (k, S) → :class:`GateResult` (module rule)."""
-    unknown = status == UNKNOWN
+    unknown = (status == UNKNOWN) | ((status == PARTIAL) & (not settings.partial_view))
     own = distance <= settings.self_radius
     unsafe = (status == BLOCKED) | (unknown & (distance < settings.unknown_range) & ~own)
-    far_unknown = unknown & (distance >= settings.unknown_range) & ~own
+    far_unknown = ((unknown & (distance >= settings.unknown_range)) | (status == PARTIAL)) & ~own
     hit = unsafe.any(axis=1)
     first = np.where(hit, np.argmax(unsafe, axis=1), times.shape[1])
     before = np.take_along_axis(times, np.maximum(first - 1, 0)[:, None], axis=1)[:, 0]

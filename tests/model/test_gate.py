@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from e2eplan.frames import planning_to_world, quaternion_to_rotation, yaw_quaternion
-from e2eplan.model.gate import (BLOCKED, FREE, UNKNOWN, DepthGate, GateSettings, footprints, footprint_min_reference,
+from e2eplan.model.gate import (BLOCKED, FREE, PARTIAL, UNKNOWN, DepthGate, GateSettings, footprints, footprint_min_reference,
                                 optical_from_planning, optical_from_world, sample_positions, sample_times)
 from e2eplan.render.camera import R_BODY_OPTICAL
 from e2eplan.traj import poly
@@ -103,10 +103,12 @@ def test_sample_outside_behind_and_too_close_are_unknown():
     g = gate_with(flat(CAM.far))
     z = 4.0
     x_edge = (0.0 - CAM.cx) / CAM.fx * z  # the sphere centre on the left image border
-    assert g.sample_status(np.array([x_edge + 0.1, 0.0, z])) == UNKNOWN  # straddles u = 0
+    assert g.sample_status(np.array([x_edge + 0.1, 0.0, z])) == PARTIAL  # straddles u = 0, centre in view
+    assert g.sample_status(np.array([x_edge - 0.1, 0.0, z])) == UNKNOWN  # straddles u = 0, centre out of view
     assert g.sample_status(np.array([x_edge + 0.4, 0.0, z])) == FREE  # fully inside (r/z·fx ≈ 5 px)
     y_edge = (CAM.height - CAM.cy) / CAM.fy * z
-    assert g.sample_status(np.array([0.0, y_edge - 0.1, z])) == UNKNOWN  # straddles the bottom row
+    assert g.sample_status(np.array([0.0, y_edge - 0.1, z])) == PARTIAL  # straddles the bottom row
+    assert g.sample_status(np.array([0.0, y_edge + 0.1, z])) == UNKNOWN
     assert g.sample_status(np.array([0.0, 0.0, -1.0])) == UNKNOWN  # behind
     small = gate_with(flat(CAM.far), radius=0.05)  # small enough to fit the view at the near plane
     assert small.sample_status(np.array([0.0, 0.0, CAM.near + 0.05 - 1e-6])) == UNKNOWN  # z − r < near
@@ -133,8 +135,10 @@ def test_wall_rule_for_any_sample_in_view(x, y, z, d):
         expected = UNKNOWN
     elif inside:
         expected = BLOCKED if behind else FREE
-    else:  # partly out of view: blocked by the visible part, else unknown
-        expected = BLOCKED if behind else UNKNOWN
+    else:  # partly out of view: blocked by the visible part, else partial (centre in view) or unknown
+        uc, vc = CAM.fx * x + CAM.cx, CAM.fy * y + CAM.cy
+        centre_in = 0 <= uc < CAM.width and 0 <= vc < CAM.height
+        expected = BLOCKED if behind else (PARTIAL if centre_in else UNKNOWN)
     assert g.sample_status(p) == expected
 
 
@@ -392,3 +396,20 @@ def test_bad_input_is_refused_in_one_line():
     depth[0, 0] = np.nan  # no return, never NaN out
     g.set_image(depth)
     assert check_optical(g, c, T).safe[0]
+
+
+def test_partial_samples_pass_near_the_vehicle_only_with_partial_view():
+    """A sphere 0.8 m ahead, slightly above the axis, cannot fit the 62° vertical view whole: with
+    partial_view (default) its free visible part verifies it; without, it is unknown near → unsafe."""
+    p = np.array([0.0, -0.3, 0.8])  # optical: y up is negative
+    for partial_view, safe in ((True, True), (False, False)):
+        g = gate_with(flat(CAM.far), partial_view=partial_view)
+        assert g.sample_status(p) == PARTIAL
+        from e2eplan.model.gate import verdict
+
+        res = verdict(np.array([[PARTIAL]], np.int8), np.array([[np.linalg.norm(p)]]), np.zeros((1, 1)), np.zeros(1), np.ones(1), g.settings)
+        assert bool(res.safe[0]) is safe and bool(res.unknown[0]) is safe
+    depth = flat(CAM.far)
+    depth[: CAM.height // 2] = 0.9  # a return in the visible upper part, just behind the sphere's front
+    g = gate_with(depth)
+    assert g.sample_status(p) == BLOCKED

@@ -58,9 +58,5 @@ def test_the_learned_planner_flies_the_last_metres_to_rest_at_the_goal(latency):
     _check_arrival(*_fly(gate=False, latency=latency))
 
 
-@pytest.mark.xfail(strict=True, reason="depth gate (issue 19; report of helper 'loop'): make_gate's self_radius "
-                   "(1.05 r/sin(½ vfov) = 0.51 m) holds on the optical axis only; the arrival trajectory climbs, and "
-                   "its sample 0.56 m out, 0.06 m above the axis, leaves the ±31° view: UNKNOWN within unknown_range, "
-                   "so every call fails 'gate' and the episode stalls at the start")
 def test_the_learned_planner_with_its_depth_gate_flies_the_last_metres():
     _check_arrival(*_fly(gate=True, latency="fixed"))
