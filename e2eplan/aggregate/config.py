@@ -27,3 +27,9 @@ class AggregateConfig:
     replans at sim.replan_rate are highly correlated, the expert replans at 1 Hz."""
     time_limit: float = param(30.0, ge=0.0, le=3600.0)
     """Simulated seconds per episode (0: ``sim.time_limit``)."""
+    latency: str = param("fixed", choices=("none", "fixed"))
+    """The latency in the loop of the round's flights (``sim.latency``): 'fixed' at
+    ``latency_ms`` (the states a planner with that latency plans from) or 'none'. Never
+    'measured': a round must not depend on the machine's speed."""
+    latency_ms: float = param(50.0, ge=0.0, le=10000.0)
+    """The fixed latency (ms) of the round's flights (the learned planner's calibrated p50 is of this order)."""

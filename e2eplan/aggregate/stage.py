@@ -17,8 +17,8 @@ round's dataset (schema e2eplan/dataset, the same as render-dataset's).
    0 (train) everywhere and ``expert`` is -1 (:data:`~e2eplan.render.dataset_io.NO_EXPERT_ROW`).
 
 Episode e of world w in round r flies sim seed SeedSequence([aggregate.seed, r, w, e]); with the
-planner's latency deterministic ('measured' is flown as 'fixed'), the file is byte-identical for
-any worker count.
+planner's latency deterministic (``aggregate.latency``: fixed or none), the file is byte-identical
+for any worker count.
 """
 
 from __future__ import annotations

@@ -79,18 +79,19 @@ class ShardResult:
 
 
 def fly_settings_for(params):
-    """The episode settings of aggregate: the ``sim`` section with ``aggregate.time_limit`` and a
-    deterministic latency ('measured' becomes 'fixed' at ``sim.latency_ms``: a round must not
-    depend on the machine's speed)."""
+    """The episode settings of aggregate: the ``sim`` section with ``aggregate.time_limit`` and the
+    deterministic latency ``aggregate.latency`` / ``latency_ms`` (a round must not depend on the
+    machine's speed)."""
     from e2eplan.sim.loop import fly_settings
 
+    cfg = params.aggregate
     settings = fly_settings(params)
     sim = settings.sim
     changes = {}
-    if params.aggregate.time_limit > 0:
-        changes["time_limit"] = float(params.aggregate.time_limit)
-    if getattr(sim, "latency", "none") == "measured":
-        changes["latency"] = "fixed"
+    if cfg.time_limit > 0:
+        changes["time_limit"] = float(cfg.time_limit)
+    if hasattr(sim, "latency"):  # the loop with latency (issue 19 part 1)
+        changes.update(latency=cfg.latency, latency_ms=float(cfg.latency_ms))
     return dataclasses.replace(settings, sim=dataclasses.replace(sim, **changes)) if changes else settings
 
 

@@ -130,3 +130,18 @@ def test_perturbed_per_state_zero_records_the_episodes_alone(perturbed_experts, 
     assert np.all(plain.step >= 0)
     keep = table.step >= 0
     assert np.array_equal(plain.coeffs, table.coeffs[keep]) and np.array_equal(plain.episode, table.episode[keep])
+
+
+def test_a_perturbed_rows_planning_frame_is_its_drawn_yaw(perturbed_experts):
+    """render-dataset puts the camera at the start with the flatness attitude of the drawn
+    acceleration and yaw; the train stage reads the planning yaw back from that attitude."""
+    from e2eplan.render.stage import sample_labels
+    from e2eplan.train.data import planning_yaw
+
+    _, path = perturbed_experts
+    table, _ = read_experts(path)
+    rows = np.flatnonzero(table.step == PERTURBED_STEP)
+    data = sample_labels(table.take(rows), np.zeros(len(rows), np.int64))
+    back = planning_yaw(data["quaternion"])
+    assert np.all(np.abs(np.angle(np.exp(1j * (back - table.start_yaw[rows])))) < 1e-9)
+    assert np.allclose(data["position"], table.start_state[rows, 0])
