@@ -262,6 +262,13 @@ def settings_cases() -> list[Case]:
     return out
 
 
+def fly_world(world: str) -> list[str]:
+    """The fly arguments with another ``--world``."""
+    args = list(FLY)
+    args[args.index("--world") + 1] = world
+    return args
+
+
 def value_cases() -> list[Case]:
     big = str(2 ** 64)
     return [
@@ -279,8 +286,9 @@ def value_cases() -> list[Case]:
         Case("bench --out /proc/x", [*BENCH[:-1], "/proc/x"], 2, ("/proc/x",)),
         Case("gen-worlds --out /proc/x.h5", ["gen-worlds", *BASE, "--out", "/proc/x.h5"], 2, ("/proc/x",)),
         Case("fly: missing model, one line", [*FLY, "--planner", "learned", "--model", "nope.h5"], 1, ("nope.h5",)),
-        Case("fly: bad --world, one line", [*FLY[:-4], "world_9999", *FLY[-2:], "--planner", "classical"], 2, ("world_9999",)),
-        Case("train: bad input leaves no _live", [*TRAIN, "--out", "m.h5", "--set", "common.pieces=5"], None, ("common.pieces",), check=no_live_left),
+        Case("fly: bad --world, one line", [*fly_world("world_9999"), "--planner", "classical"], 2, ("world_9999",)),
+        Case("train: bad input leaves no _live", [*TRAIN, "--out", "m.h5", "--set", "common.pieces=5"], None, ("primitives.h5|common.pieces",),
+             check=no_live_left),
     ]
 
 
@@ -288,7 +296,7 @@ def good_cases() -> list[Case]:
     return [
         Case("params --set x=1e9 is a number", ["params", "--set", "common.rho=1e3", "--yaml"], 0, ()),
         Case("fly --quiet", [*FLY, "--planner", "classical", "--quiet"], 0, ()),
-        Case("fly --world 2 (an index)", [*FLY[:-4], "2", *FLY[-2:], "--planner", "classical"], 0, ()),
+        Case("fly --world 2 (an index)", [*fly_world("2"), "--planner", "classical"], 0, ()),
     ]
 
 

@@ -258,7 +258,7 @@ def hash_problems(f: h5py.File, where: str = "") -> list[str]:
             elif name not in stored:
                 problems.append(f"{_describe_object(name)} was added (bytes changed since written)")
             elif stored[name] != objects[name]:
-                problems.append(f"{_describe_object(name)} changed since written (its SHA-256 differs)")
+                problems.append(f"{_describe_object(name)} changed since written ({'their' if name.endswith('@') else 'its'} SHA-256 differs)")
     if stored_content != content:
         problems.append(f"content_sha256 mismatch: stored {stored_content}, recomputed {content}")
     return problems
