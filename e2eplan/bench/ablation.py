@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from e2eplan.bench.io import MODELS, ModelPredictions, Predictions
+from e2eplan.bench.io import ModelPredictions, Predictions, present_models
 from e2eplan.geometry import World
 from e2eplan.geometry.boxes import boxes_intersect
 
@@ -91,7 +91,7 @@ def run_ablation(planners: dict, data, rows: np.ndarray, worlds: list[World], dr
     position = data.position[rows].astype(np.float64)
     yaw = planning_yaw(data.quaternion[rows]) if rows.size else np.zeros(0)
     models = {m: predict(planners[m], depth, data.velocity[rows], data.acceleration[rows], data.goal[rows], worlds,
-                         data.world[rows], position, yaw, drone_radius) for m in MODELS}
+                         data.world[rows], position, yaw, drone_radius) for m in present_models(planners)}
     return Predictions(sample=rows.astype(np.int64), world=data.world[rows].astype(np.int64), position=position,
                        yaw=np.asarray(yaw, dtype=np.float64), label_primitive=data.label_primitive[rows].astype(np.int64),
                        models=models, drone_radius=float(drone_radius), rho=float(planners["joint"].rho), top_k=int(top_k))

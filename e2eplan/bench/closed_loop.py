@@ -125,21 +125,7 @@ def make_planner(task: EpisodeTask):
         return sim_planner(kind, p)
     from e2eplan.sim.planners.learned import learned_planner
 
-    planner = learned_planner(kind, p, task.model, v_max=task.speed_limit)
-    set_rho(planner, p.common.rho)
-    return planner
-
-
-def set_rho(planner, rho: float) -> None:
-    """Give a learned sim planner the time weight ``rho``: the optimiser's (``LearnedPlanner.rho``,
-    read at every call) and the adapter's (the objective it reports). The model loader takes ρ from
-    the model file's config, the objective the model was trained with; the sweep flies each point's
-    own (TODO(lead): a ``rho=`` argument of ``learned_planner`` / ``load_learned`` would replace this)."""
-    inner = getattr(planner, "planner", None)
-    if inner is None or not hasattr(inner, "rho") or not hasattr(planner, "rho"):
-        raise TypeError(f"{type(planner).__name__}: not a learned sim planner with a ρ to set")
-    inner.rho = float(rho)
-    planner.rho = float(rho)
+    return learned_planner(kind, p, task.model, v_max=task.speed_limit, rho=p.common.rho)
 
 
 _WARM: set[tuple[str, str | None]] = set()

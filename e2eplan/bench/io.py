@@ -49,6 +49,15 @@ from e2eplan.sim.loop import Rollout
 MODELS = ("imitation", "joint")
 """The ablation's groups: the imitation (w/o Opt.) and the joint (w/ Opt.) model."""
 
+GATED_MODELS = ("imitation_gate", "joint_gate")
+"""Optional groups: the same two models with the run-time depth gate choosing among their top-k
+(DESIGN §9: a run-time part, reported beside the table, not in its definition)."""
+
+
+def present_models(container) -> tuple[str, ...]:
+    """The ablation groups present in ``container`` (an h5py file or a dict): MODELS, then the gated ones."""
+    return MODELS + tuple(m for m in GATED_MODELS if m in container)
+
 EVENTS = ("contact", "near_miss")
 """What an episode's ``event`` can be (besides '')."""
 
@@ -61,7 +70,7 @@ def _pred_validate(f: h5py.File) -> list[str]:
     if problems:
         return problems
     S = f["sample"].shape[0]
-    for m in MODELS:
+    for m in present_models(f):
         for name in ("cube_center", "cube_half", "coeffs", "durations", "converged", "safe", "energy"):
             if name not in f[m]:
                 problems.append(f"missing {m}/{name}")
@@ -76,7 +85,7 @@ def _pred_validate(f: h5py.File) -> list[str]:
 
 def _pred_summarize(f: h5py.File) -> dict[str, Any]:
     out: dict[str, Any] = {"samples": int(f["sample"].shape[0])}
-    for m in MODELS:
+    for m in present_models(f):
         if m in f:
             conv = f[m]["converged"][()].astype(bool)
             e = f[m]["energy"][()]
@@ -145,7 +154,7 @@ def write_predictions(path: str | os.PathLike, p: Predictions, *, config: dict, 
         write_dataset(f, "position", p.position.astype(np.float64))
         write_dataset(f, "yaw", p.yaw.astype(np.float64))
         write_dataset(f, "label_primitive", p.label_primitive.astype(np.int64))
-        for m in MODELS:
+        for m in present_models(p.models):
             g = f.create_group(m)
             mp = p.models[m]
             for name in ("cube_center", "cube_half", "coeffs", "durations", "energy", "objective"):
@@ -165,7 +174,7 @@ def read_predictions(path: str | os.PathLike) -> Predictions:
         if problems:
             raise ArtifactError(f"{path}: {problems[0]}")
         models = {}
-        for m in MODELS:
+        for m in present_models(f):
             g = f[m]
             models[m] = ModelPredictions(**{n: g[n][()] for n in ("cube_center", "cube_half", "coeffs", "durations", "energy", "objective", "primitive")},
                                          converged=g["converged"][()].astype(bool), safe=g["safe"][()].astype(bool))

@@ -43,7 +43,7 @@ from collections import Counter
 
 import numpy as np
 
-from e2eplan.bench.io import CAUSES, END_CAUSES, MODELS, Episode, Predictions
+from e2eplan.bench.io import CAUSES, END_CAUSES, GATED_MODELS, MODELS, Episode, Predictions, present_models
 from e2eplan.frames import world_to_planning
 from e2eplan.traj.poly import piece_fractions, sample_pieces
 
@@ -93,9 +93,10 @@ def stats(a) -> dict[str, float | None]:
 
 
 def ablation_metrics(pred: Predictions) -> dict:
-    both = pred.models["imitation"].converged & pred.models["joint"].converged
     out = {}
-    for m in MODELS:
+    for m in present_models(pred.models):
+        pair = ("imitation", "joint") if m in MODELS else GATED_MODELS
+        both = pred.models[pair[0]].converged & pred.models[pair[1]].converged
         p = pred.models[m]
         S = int(p.safe.shape[0])
         out[m] = {"safety_ratio": _f(p.safe.mean()) if S else None,

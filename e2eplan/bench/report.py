@@ -93,6 +93,16 @@ def write_report(path: str | os.PathLike, m: dict, episodes: list[Episode], para
           "ratio, not the absolute value. Safety: all Nλ cubes valid (finite, half side at least the network's floor "
           f"h_min) and clear of the obstacles inflated by the drone radius ({params.common.drone_radius:g} m), ground "
           "and ceiling included. The ablation plans each test image once, without the run-time gate.", ""]
+    if all(g in ab for g in ("imitation_gate", "joint_gate")):
+        L += ["With the run-time depth gate choosing among the same top-k corridors (a run-time part, not the "
+              "table's definition; converged here also requires a candidate that passed the gate):", "",
+              "| model + gate | safety ratio (95 % CI) | energy | converged (95 % CI) | energy, common samples |",
+              "|---|---|---|---|---|"]
+        for mname in ("imitation", "joint"):
+            a = ab[mname + "_gate"]
+            L.append(f"| {LABELS[mname]} | {_rate(a, 'safety_ratio')} | {_num(a['energy'])} | {_rate(a, 'converged')} | "
+                     f"{_num(a['energy_common'])} ({a['common_samples']}) |")
+        L += [""]
 
     # ---------------------------------------------------------------- table 2
     L += ["## Table 2: closed loop", "",

@@ -107,8 +107,12 @@ def run_ablation(params: Params, worlds, dataset, model, baseline, rows: np.ndar
     b = params.bench
     data = read_dataset(dataset, rows=rows)
     world_list = [r.world for r in read_worlds(worlds)]
-    planners = {"joint": load_learned(model, top_k=b.top_k, optimize=True)[0],
-                "imitation": load_learned(baseline, top_k=b.top_k, optimize=True)[0]}
+    planners = {}
+    for suffix, gate in (("", False), ("_gate", True)):  # the table's definition, then with the run-time gate
+        for name, path in (("imitation", baseline), ("joint", model)):
+            planner = load_learned(path, top_k=b.top_k, optimize=True, gate=gate)[0]
+            planner.arrival = False  # the table judges the network's cubes, not the arrival corridor
+            planners[name + suffix] = planner
     pred = ablation.run_ablation(planners, data, np.arange(rows.size), world_list, params.common.drone_radius, b.top_k)
     pred.sample = rows.astype(np.int64)
     return write_predictions(out / PREDICTIONS, pred, config=stage_config(params, "common", "bench"),

@@ -30,7 +30,7 @@ def test_ablation_table_recomputed_from_predictions(bench_run):
         assert f.attrs["schema"] == "e2eplan/predictions"
         S = f["sample"].shape[0]
         assert 0 < S <= 12
-        for model in ("imitation", "joint"):
+        for model in ("imitation", "joint", "imitation_gate", "joint_gate"):
             g = f[model]
             safe, conv, energy = g["safe"][()], g["converged"][()], g["energy"][()]
             got = m["ablation"][model]
@@ -41,6 +41,10 @@ def test_ablation_table_recomputed_from_predictions(bench_run):
             else:
                 assert got["energy"] is None
             assert g["cube_center"].shape == (S, 20, 3) and g["coeffs"].shape == (S, 4, 6, 3)
+        # the gate only removes candidates: a gated plan is ok only where some candidate converged
+        for model in ("imitation", "joint"):
+            assert not np.any(f[model + "_gate"]["converged"][()] & ~f[model]["converged"][()] & (f[model]["primitive"][()] < 0))
+    assert "With the run-time depth gate" in (bench_run / "report.md").read_text()
 
 
 def test_safe_flags_hold_on_dense_points(bench_data, bench_run):
