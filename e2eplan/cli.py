@@ -428,7 +428,6 @@ def bench(
     _quiet_pybullet()
     p = _params(preset, params, set_)
     check_output_dir(out)
-    _check_models(p, model, baseline)
     path = stage.main(p, _input(worlds, "--worlds"), _input(dataset, "--dataset"), _input(primitives, "--primitives"),
                       _input(model, "--model"), _input(baseline, "--baseline"), out, workers=workers, scheduler=scheduler, quiet=quiet)
     _done(path)
@@ -535,16 +534,6 @@ def _print_info(info: dict) -> None:
     if info["summary"]:
         console.print_json(json.dumps(info["summary"], default=_json_default))
     console.print("[green]valid[/green]" if info["valid"] else "[red]invalid[/red]: " + "; ".join(info["problems"]))
-
-
-def _check_models(p, *models: Path) -> None:
-    """Refuse, before any work, a model file that fails its checks or whose training settings the
-    run contradicts (``common.pieces``, ``lam``, ``camera``, ...; the speed limit and ρ are the bench's)."""
-    from e2eplan.model.io import check_settings, read_model_file, trained_common
-
-    for m in models:
-        if m.exists():
-            check_settings(trained_common(read_model_file(m)), p.common, m, allow=("limits.v_max", "rho"))
 
 
 def _world_name(worlds: Path, world: str) -> str:

@@ -280,7 +280,6 @@ def test_the_rollout_value_check_covers_each_episode_group(flight, tmp_path):
     assert missing and all(p.startswith("x/") and p.endswith(" is missing") for p in missing)
 
 
-@pytest.mark.xfail(strict=True, reason="needs bench/io.py's _roll_validate to call sim.io.rollout_problems per episode (lead)")
 def test_inspect_catches_a_nan_position_inside_rollouts_h5(flight, tmp_path):
     from e2eplan.artifacts import describe_file
 

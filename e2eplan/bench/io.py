@@ -43,7 +43,7 @@ import numpy as np
 from e2eplan.artifacts import DatasetSpec, Schema, open_artifact, register_schema, write_artifact, write_dataset
 from e2eplan.errors import ArtifactError
 from e2eplan.bench.attribution import CAUSES, END_CAUSES  # noqa: F401  (re-exported)
-from e2eplan.sim.io import read_rollout_group, write_rollout_group
+from e2eplan.sim.io import read_rollout_group, rollout_problems, write_rollout_group
 from e2eplan.sim.loop import Rollout
 
 MODELS = ("imitation", "joint")
@@ -240,6 +240,7 @@ def _roll_validate(f: h5py.File) -> list[str]:
         if missing:
             problems.append(f"episodes/{key}: missing {missing[0]}")
             break
+        problems += rollout_problems(g, f"episodes/{key}/")  # the values, as a single rollout file's
     return problems
 
 

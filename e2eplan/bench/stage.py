@@ -49,21 +49,23 @@ class Inputs:
     """Names of the test worlds."""
 
 
-def _model_info(path, what: str) -> tuple[str, int, int, np.ndarray]:
-    """(mode, K, Nλ, primitives) of a model file, via its reader (schema checked)."""
-    from e2eplan.train.io import read_model_file
+def _model_info(path, what: str):
+    """(mode, K, Nλ, primitives, the ``common`` config it was trained with) of a model file, via
+    its reader (hashes, shapes, values checked)."""
+    from e2eplan.model.io import read_model_file, trained_common
 
     mf = read_model_file(path)
     arch = mf.architecture
     if "primitives" not in mf.arrays:
         raise ArtifactError(f"{path}: {what} has no weights/primitives")
-    return mf.mode, int(arch["k"]), int(arch["n_points"]), mf.arrays["primitives"]
+    return mf.mode, int(arch["k"]), int(arch["n_points"]), mf.arrays["primitives"], trained_common(mf)
 
 
 def check_inputs(params: Params, worlds, dataset, primitives, model, baseline) -> Inputs:
     """Refuse inputs that do not belong together (ArtifactError, one line naming file and setting)."""
     from e2eplan.artifacts import open_artifact, require_attr_match
     from e2eplan.bench.ablation import split_test_rows
+    from e2eplan.model.io import check_settings
     from e2eplan.expert.io import SPLIT_CODES
     from e2eplan.primitives.io import read_primitives
     from e2eplan.render.dataset_io import DATASET_SCHEMA
@@ -87,13 +89,14 @@ def check_inputs(params: Params, worlds, dataset, primitives, model, baseline) -
     require_attr_match(primitives, "K (primitives) against the dataset's", k, lib.k)
     require_attr_match(primitives, "Nλ (points per primitive) against the dataset's", n_points, lib.n_points)
     for path, what, mode in ((model, "--model", "joint"), (baseline, "--baseline", "imitation")):
-        found, mk, mn, prims = _model_info(path, what)
+        found, mk, mn, prims, trained = _model_info(path, what)
         if found != mode:
             raise ArtifactError(f"{path}: {what} must be a model trained in {mode} mode, found a {found} model")
         require_attr_match(path, f"K of the {what} model against the dataset's", k, mk)
         require_attr_match(path, f"Nλ of the {what} model against the dataset's", n_points, mn)
         if prims.shape != lib.primitives.shape or not np.allclose(prims, lib.primitives, atol=1e-5):
             raise ArtifactError(f"{path}: the {what} model was trained with another primitive library than {primitives}")
+        check_settings(trained, params.common, path, allow=("limits.v_max", "rho"))  # the speed limit and ρ are the bench's
     return Inputs(test_rows=rows, test_worlds=test_worlds)
 
 

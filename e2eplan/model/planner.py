@@ -171,7 +171,7 @@ class LearnedPlanner:
         from e2eplan.artifacts import require_attr_match
         from e2eplan.errors import ArtifactError
         from e2eplan.primitives.io import read_primitives
-        from e2eplan.train.checkpoint import load_trained  # the model file is train's artifact
+        from e2eplan.model.io import load_trained
 
         net, _, common = load_trained(model_h5)
         lib = read_primitives(primitives_h5)

@@ -40,9 +40,9 @@ class Quadrotor:
     """One quadrotor in its own PyBullet DIRECT client; ``step(rotor_thrusts)`` advances 1/rate s."""
 
     def __init__(self, params: QuadrotorParams, physics_rate: float, g: float = GRAVITY) -> None:
-        import pybullet
+        from e2eplan.render.pybullet_renderer import import_pybullet
 
-        self._pb = pybullet
+        self._pb = import_pybullet()
         self.params = params
         self.dt = 1.0 / float(physics_rate)
         self.A = mixer_matrix(params)
@@ -51,8 +51,8 @@ class Quadrotor:
         self._g = float(g)
         self.rotors = np.full(4, params.mass * g / 4.0)
         """(4,) current rotor thrusts, N."""
-        self._cid = pybullet.connect(pybullet.DIRECT)
-        pb, cid = pybullet, self._cid
+        self._cid = self._pb.connect(self._pb.DIRECT)
+        pb, cid = self._pb, self._cid
         pb.setGravity(0.0, 0.0, -g, physicsClientId=cid)
         pb.setTimeStep(self.dt, physicsClientId=cid)
         shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=params.body_radius, physicsClientId=cid)

@@ -225,7 +225,7 @@ class LearnedSimPlanner(PlanningFramePlanner):
 @lru_cache(maxsize=8)
 def _load(model: str, mtime_ns: int):
     """(network, mode, the model's ``common`` config) of a model file (cached per path and mtime)."""
-    from e2eplan.train.checkpoint import load_trained
+    from e2eplan.model.io import load_trained
 
     net, mf, common = load_trained(model)
     return net, mf.mode, common
