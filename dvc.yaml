@@ -69,10 +69,125 @@ stages:
     plots:
       - dataset.png:
           cache: false
-  train_imitation:
-    cmd: e2eplan train --dataset dataset.h5 --primitives primitives.h5 --worlds worlds.h5 --mode imitation --out model-imitation.h5 --live train_imitation --png train_imitation.png
+  train_imitation_0:
+    cmd: e2eplan train --dataset dataset.h5 --primitives primitives.h5 --worlds worlds.h5 --mode imitation --out model-imitation-0.h5 --live train_imitation_0 --png train_imitation_0.png
     deps:
       - dataset.h5
+      - primitives.h5
+      - worlds.h5
+      - e2eplan/model
+      - e2eplan/train
+      - e2eplan/opt
+      - e2eplan/geometry
+    params:
+      - common.pieces
+      - common.lam
+      - common.limits
+      - common.rho
+      - common.drone_radius
+      - common.horizon
+      - common.camera
+      - train.network
+      - train.imitation
+      - train.weights
+      - train.unseen
+      - train.fov_margin_deg
+      - train.min_primitive_count
+      - train.weight_decay
+      - train.grad_clip
+      - train.seed
+      - train.eval_batch
+    outs:
+      - model-imitation-0.h5
+    metrics:
+      - train_imitation_0/metrics.json:
+          cache: false
+    plots:
+      - train_imitation_0/plots/metrics:
+          x: step
+          cache: false
+      - train_imitation_0.png:
+          cache: false
+  train_joint_0:
+    cmd: e2eplan train --dataset dataset.h5 --primitives primitives.h5 --worlds worlds.h5 --mode joint --init model-imitation-0.h5 --out model-0.h5 --live train_joint_0 --png train_joint_0.png
+    deps:
+      - dataset.h5
+      - primitives.h5
+      - worlds.h5
+      - model-imitation-0.h5
+      - e2eplan/model
+      - e2eplan/train
+      - e2eplan/opt
+      - e2eplan/geometry
+      - e2eplan/traj
+    params:
+      - common.pieces
+      - common.lam
+      - common.limits
+      - common.rho
+      - common.drone_radius
+      - common.horizon
+      - common.camera
+      - train.joint
+      - train.weights
+      - train.unseen
+      - train.fov_margin_deg
+      - train.min_primitive_count
+      - train.weight_decay
+      - train.grad_clip
+      - train.seed
+      - train.eval_batch
+      - train.layer_polish_steps
+      - train.layer_retry_iterations
+    outs:
+      - model-0.h5
+    metrics:
+      - train_joint_0/metrics.json:
+          cache: false
+    plots:
+      - train_joint_0/plots/metrics:
+          x: step
+          cache: false
+      - train_joint_0.png:
+          cache: false
+  # DAgger (issue 19): round r flies round r-1's joint model on the train worlds (aggregate_r) and
+  # retrains both modes from scratch on the union of dataset.h5 and every aggregated set so far.
+  # The rounds are unrolled here, aggregate.rounds of them (tests/test_dvc_clean.py holds the
+  # two equal): round 0 writes model-imitation-0.h5 / model-0.h5, the last round model-imitation.h5 /
+  # model.h5 (what bench reads); for a second round copy aggregate_1 and the two train stages of
+  # the last round with the numbers moved on.
+  aggregate_1:
+    cmd: e2eplan aggregate --worlds worlds.h5 --model model-0.h5 --primitives primitives.h5 --round 1 --out dataset-agg-1.h5 --workers 2 --quiet
+    deps:
+      - worlds.h5
+      - primitives.h5
+      - model-0.h5
+      - e2eplan/aggregate
+      - e2eplan/sim
+      - e2eplan/expert
+      - e2eplan/render
+      - e2eplan/model
+      - e2eplan/primitives
+      - e2eplan/train
+      - e2eplan/opt
+      - e2eplan/geometry
+      - e2eplan/traj
+      - e2eplan/frames.py
+    params:
+      - common
+      - record_experts
+      - render_dataset
+      - sim
+      - bench.top_k
+      - bench.noopt_optimize
+      - aggregate
+    outs:
+      - dataset-agg-1.h5
+  train_imitation:
+    cmd: e2eplan train --dataset dataset.h5 --dataset dataset-agg-1.h5 --primitives primitives.h5 --worlds worlds.h5 --mode imitation --out model-imitation.h5 --live train_imitation --png train_imitation.png
+    deps:
+      - dataset.h5
+      - dataset-agg-1.h5
       - primitives.h5
       - worlds.h5
       - e2eplan/model
@@ -109,9 +224,10 @@ stages:
       - train_imitation.png:
           cache: false
   train_joint:
-    cmd: e2eplan train --dataset dataset.h5 --primitives primitives.h5 --worlds worlds.h5 --mode joint --init model-imitation.h5 --out model.h5 --live train_joint --png train_joint.png
+    cmd: e2eplan train --dataset dataset.h5 --dataset dataset-agg-1.h5 --primitives primitives.h5 --worlds worlds.h5 --mode joint --init model-imitation.h5 --out model.h5 --live train_joint --png train_joint.png
     deps:
       - dataset.h5
+      - dataset-agg-1.h5
       - primitives.h5
       - worlds.h5
       - model-imitation.h5

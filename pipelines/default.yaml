@@ -1,7 +1,11 @@
 # default: the README's run; every stage together within ~15 minutes on 2 cores.
+# data: 16 worlds = 10 train, 2 val, 4 test (the bench needs >= 4 test worlds); 16 expert episodes
+# a world, and on the train worlds one perturbed start per recorded state (record_experts
+# defaults); one DAgger round (aggregate defaults: 4 episodes a train world).
 gen_worlds:
-  count: 12
+  count: 16
   seed: 0
+  test_fraction: 0.25
 build_primitives:
   k: 100
   n_init: 4

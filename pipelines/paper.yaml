@@ -7,6 +7,8 @@ build_primitives:
   n_init: 10
 record_experts:
   episodes_per_world: 24
+aggregate:
+  episodes_per_world: 4
 train:
   imitation:
     epochs: 60

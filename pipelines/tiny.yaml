@@ -12,6 +12,9 @@ build_primitives:
   warn_per_primitive: 1
 record_experts:
   episodes_per_world: 8
+aggregate:
+  episodes_per_world: 2
+  time_limit: 10.0
 train:
   network:
     channels: [4, 8, 16, 16]

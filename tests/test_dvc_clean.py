@@ -80,3 +80,31 @@ def test_dvc_lock_is_not_git_ignored():
     on a fresh clone would fail at the first stage."""
     proc = subprocess.run(["git", "check-ignore", "-q", "dvc.lock"], cwd=ROOT, capture_output=True)
     assert proc.returncode == 1, "dvc.lock is git-ignored: dvc repro cannot record a run"
+
+
+def test_dvc_unrolls_the_presets_dagger_rounds():
+    """dvc.yaml unrolls aggregate.rounds rounds (every preset the same): aggregate_r flies round
+    r − 1's joint model, the last round trains both modes on dataset.h5 and every aggregated set and
+    writes the model.h5 / model-imitation.h5 that bench reads; no round reads a later one's file."""
+    from e2eplan.config import load_params, preset_names
+
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    rounds = sorted(int(name.split("_")[1]) for name in stages if name.startswith("aggregate_"))
+    assert rounds == list(range(1, len(rounds) + 1))
+    for preset in preset_names():
+        assert load_params(preset=preset).aggregate.rounds == len(rounds), preset
+    R = len(rounds)
+    joint_out = {r: ("model.h5" if r == R else f"model-{r}.h5") for r in range(R + 1)}
+    agg_sets = [f"dataset-agg-{r}.h5" for r in rounds]
+    for r in rounds:
+        st = stages[f"aggregate_{r}"]
+        assert f"--model {joint_out[r - 1]}" in st["cmd"] and f"--round {r}" in st["cmd"] and f"--out dataset-agg-{r}.h5" in st["cmd"]
+        assert joint_out[r - 1] in st["deps"] and st["outs"] == [f"dataset-agg-{r}.h5"] and "aggregate" in st["params"]
+    for name, init in (("train_imitation", None), ("train_joint", "model-imitation.h5")):
+        cmd, deps = stages[name]["cmd"], stages[name]["deps"]
+        assert cmd.count("--dataset ") == 1 + R and all(f"--dataset {d}" in cmd for d in ["dataset.h5", *agg_sets])
+        assert all(d in deps for d in ["dataset.h5", *agg_sets]) and (init is None or f"--init {init}" in cmd)
+    assert stages["train_joint"]["outs"] == ["model.h5"] and stages["train_imitation"]["outs"] == ["model-imitation.h5"]
+    bench = stages["bench"]
+    assert "--model model.h5" in bench["cmd"] and "--baseline model-imitation.h5" in bench["cmd"]
+    assert {"model.h5", "model-imitation.h5"} <= set(bench["deps"])

@@ -27,6 +27,7 @@ def inspect(path, cwd):
 @pytest.mark.skipif(shutil.which("dvc") is None, reason="dvc not installed")
 def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
     shutil.copy(ROOT / "dvc.yaml", tmp_path / "dvc.yaml")
+    shutil.copy(ROOT / ".dvcignore", tmp_path / ".dvcignore")  # as a clone has it: numba caches written by a later stage are no change
     (tmp_path / "e2eplan").symlink_to(ROOT / "e2eplan")
     params = cli("params", "--preset", "tiny", "--yaml", cwd=tmp_path).stdout
     (tmp_path / "params.yaml").write_text(params)
@@ -39,10 +40,11 @@ def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
     dvc("init", "--no-scm", "-q")
     # every stage up to training here; the bench stage runs once at the end with a smaller bench
     out = dvc("repro", "train_joint")
-    for stage in ("gen_worlds", "record_experts", "build_primitives", "render_dataset", "train_imitation", "train_joint"):
+    for stage in ("gen_worlds", "record_experts", "build_primitives", "render_dataset", "train_imitation_0", "train_joint_0",
+                  "aggregate_1", "train_imitation", "train_joint"):
         assert f"Running stage '{stage}'" in out
     # the artifacts dvc wrote (by the CLI commands of dvc.yaml): valid, with provenance chains
-    infos = {name: inspect(tmp_path / f"{name}.h5", tmp_path) for name in ("worlds", "experts", "primitives", "dataset")}
+    infos = {name: inspect(tmp_path / f"{name}.h5", tmp_path) for name in ("worlds", "experts", "primitives", "dataset", "dataset-agg-1")}
     for name, info in infos.items():
         assert info["valid"], (name, info["problems"])
     experts = infos["experts"]["summary"]
@@ -50,6 +52,10 @@ def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
     assert set(experts["by_split"]) == {"train", "val", "test"} and experts["by_split"]["test"] > 0
     assert infos["primitives"]["summary"]["k"] == 8
     assert infos["dataset"]["summary"]["samples"] == experts["trajectories"]
+    assert experts["perturbed"]["recorded"] > 0  # perturbed starts on the train world
+    agg = infos["dataset-agg-1"]
+    assert agg["summary"]["samples"] > 0 and agg["summary"]["by_split"] == {"train": agg["summary"]["samples"], "val": 0, "test": 0}
+    assert agg["inputs"]["model"]["content_sha256"] == inspect(tmp_path / "model-0.h5", tmp_path)["content_sha256"]
     assert infos["dataset"]["inputs"]["experts"]["content_sha256"] == infos["experts"]["content_sha256"]
     assert infos["primitives"]["inputs"]["experts"]["content_sha256"] == infos["experts"]["content_sha256"]
     assert infos["experts"]["inputs"]["worlds"]["content_sha256"] == infos["worlds"]["content_sha256"]
@@ -57,6 +63,7 @@ def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
     for name, info in models.items():
         assert info["valid"], (name, info["problems"])
         assert info["inputs"]["dataset"]["content_sha256"] == infos["dataset"]["content_sha256"]
+        assert info["inputs"]["dataset_2"]["content_sha256"] == agg["content_sha256"]  # the last round trains on the union
     assert models["model"]["summary"]["mode"] == "joint"
     assert models["model"]["inputs"]["init"]["content_sha256"] == models["model-imitation"]["content_sha256"]
     assert len(models["model-imitation"]["summary"]["history"]) == 2
@@ -70,6 +77,7 @@ def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
     (tmp_path / "params.yaml").write_text(params.replace("  k: 8\n", "  k: 6\n"))
     out = dvc("repro", "train_joint")
     assert "Running stage 'build_primitives'" in out and "Running stage 'render_dataset'" in out
+    assert "Running stage 'aggregate_1'" in out and "Running stage 'train_joint_0'" in out
     assert "Running stage 'train_imitation'" in out and "Running stage 'train_joint'" in out
     assert "Running stage 'gen_worlds'" not in out and "Running stage 'record_experts'" not in out
     assert inspect(tmp_path / "primitives.h5", tmp_path)["summary"]["k"] == 6
