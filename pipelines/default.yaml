@@ -1,7 +1,9 @@
 # default: the README's run; every stage together within ~15 minutes on 2 cores.
 # data: 16 worlds = 10 train, 2 val, 4 test (the bench needs >= 4 test worlds); 16 expert episodes
 # a world, and on the train worlds one perturbed start per recorded state (record_experts
-# defaults); one DAgger round (aggregate defaults: 4 episodes a train world).
+# defaults): 7,994 samples, 6,099 train (2,962 perturbed); one DAgger round (aggregate defaults:
+# 4 episodes a train world, ~1,100 states). Measured with --workers 2 on a quiet 2-core machine:
+# gen-worlds 2 s, record-experts 18 s, build-primitives 4 s, render-dataset 36 s, aggregate 45 s.
 gen_worlds:
   count: 16
   seed: 0

@@ -166,6 +166,12 @@ def check_datasets(datasets: list, lib: PrimitiveLibrary, worlds: str | os.PathL
     if not datasets:
         raise ArtifactError("train: no --dataset given")
     splits = [_check_one(d, lib, worlds, pieces=pieces, lam=lam, horizon=horizon) for d in datasets]
+    seen: dict[str, str | os.PathLike] = {}
+    for d in datasets:
+        _, content = _inputs_attr(d, DATASET_SCHEMA)
+        if content in seen:
+            raise ArtifactError(f"{d}: the same dataset as {seen[content]} (content hash {content[:12]}…); each is given once")
+        seen[content] = d
     first = _camera_of(datasets[0])
     for d in datasets[1:]:
         cam = _camera_of(d)

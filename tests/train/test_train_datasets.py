@@ -79,3 +79,13 @@ def test_no_val_samples_in_the_union_is_refused(tiny_data, tmp_path):
     with pytest.raises(ArtifactError) as exc:
         _check(tiny_data, [extra])
     assert "no val samples" in str(exc.value)
+
+
+def test_the_same_dataset_twice_is_refused(tiny_data, tmp_path):
+    import shutil
+
+    copy = tmp_path / "copy.h5"
+    shutil.copy(tiny_data["dataset"], copy)
+    with pytest.raises(ArtifactError) as exc:
+        _check(tiny_data, [tiny_data["dataset"], copy])
+    assert "the same dataset" in str(exc.value) and "copy.h5" in str(exc.value)

@@ -130,8 +130,9 @@ def test_cli_refuses_bad_inputs_with_one_line_and_writes_nothing(tmp_path, capsy
     }
     for what, (extra, message) in cases.items():
         out = tmp_path / "model.h5"
-        args = base + extra
-        # later options win in typer: the case's --dataset/--primitives replace the base ones
+        # later options win in typer: the case's --primitives replaces the base one; --dataset is
+        # repeatable (several datasets train together), so a case's --dataset takes the base's place
+        args = (base[2:] if "--dataset" in extra else base) + extra
         code, _, err = _cli(capsys, "train", *args, "--out", out)
         assert code in (1, 2), what
         lines = err.strip().splitlines()
