@@ -17,7 +17,7 @@ common:
     near: 0.1
     far: 20.0
 gen_worlds:
-  count: 12
+  count: 16
   seed: 0
   width: 50.0
   length: 50.0
@@ -41,7 +41,7 @@ gen_worlds:
   min_gap: 1.2
   max_tries: 50
   val_fraction: 0.15
-  test_fraction: 0.15
+  test_fraction: 0.25
 record_experts:
   seed: 0
   episodes_per_world: 16
@@ -62,6 +62,10 @@ record_experts:
   limit_tol: 0.05
   continuity_tol: 1.0e-06
   strict_corridor: false
+  perturbed_per_state: 1
+  perturb_heading_deg: 90.0
+  perturb_climb_deg: 20.0
+  perturb_yaw_deg: 30.0
   solver:
     weight_cube: 20000.0
     weight_between: 5000.0
@@ -119,7 +123,7 @@ train:
     h_min: 0.5
     h_max: 2.0
   imitation:
-    epochs: 30
+    epochs: 15
     batch: 64
     lr: 0.002
     samples_per_epoch: 0
@@ -127,7 +131,7 @@ train:
     epochs: 4
     batch: 32
     lr: 0.0002
-    samples_per_epoch: 0
+    samples_per_epoch: 2048
   weights:
     primitive: 1.0
     center: 1.0
@@ -148,11 +152,14 @@ sim:
   physics_rate: 240.0
   control_rate: 240.0
   replan_rate: 5.0
+  latency: none
+  latency_ms: 50.0
   log_rate: 48.0
   time_limit: 60.0
   stall_time: 6.0
   goal_tolerance: 0.5
   brake_acc: 4.0
+  brake_path_tol: 0.05
   seed: 0
   quadrotor:
     mass: 1.0
@@ -199,10 +206,10 @@ sim:
     margin: 0.0
     check_dt: 0.05
 bench:
-  top_k: 3
+  top_k: 5
   noopt_optimize: true
   max_test_samples: 0
-  episodes_per_world: 8
+  episodes_per_world: 12
   planners:
   - learned
   - learned-noopt
@@ -212,7 +219,13 @@ bench:
   - 4.0
   - 6.0
   - 8.0
-  sweep_episodes_per_world: 3
+  sweep_episodes_per_world: 4
+  sweep_rho: []
+  sweep_rho_exponent: 6.0
+  open_clearance: 2.0
+  latency: fixed
+  latency_ms: []
+  latency_calls: 200
   sweep_planners:
   - learned
   - classical
@@ -220,4 +233,13 @@ bench:
   leave_tol: 0.02
   time_limit: 0.0
   paths_per_plot: 4
+aggregate:
+  rounds: 1
+  episodes_per_world: 4
+  seed: 0
+  planner: learned
+  replan_stride: 2
+  time_limit: 30.0
+  latency: fixed
+  latency_ms: 50.0
 

@@ -1,4 +1,4 @@
-# default: the README's run; every stage together within ~15 minutes on 2 cores.
+# default: the README's run (dvc repro): every stage together, aimed at <= 40 minutes on 2 cores.
 # data: 16 worlds = 10 train, 2 val, 4 test (the bench needs >= 4 test worlds); 16 expert episodes
 # a world, and on the train worlds one perturbed start per recorded state (record_experts
 # defaults): 7,994 samples, 6,099 train (2,962 perturbed); one DAgger round (aggregate defaults:
@@ -11,16 +11,19 @@ gen_worlds:
 build_primitives:
   k: 100
   n_init: 4
-# train: imitation 3.8 min (30 epochs, ~480 samples/s) + joint ~3 min (4 epochs over all 2,453 train
-# samples at ~73 samples/s, the layer's forward 70 % of a step), measured on a quiet 2-core machine
+# train, each of the two rounds (round 0 on dataset.h5; the DAgger round on dataset.h5 + dataset-agg-1.h5):
+# imitation 15 epochs over all train samples (~6,100, then ~7,200; ~480-730 samples/s), joint 4 epochs of
+# 2,048 samples (~75 samples/s, the layer's forward 70 % of a step); cut from 30 / all to fit the budget.
 train:
   imitation:
-    epochs: 30
+    epochs: 15
     batch: 64
   joint:
     epochs: 4
     batch: 32
+    samples_per_epoch: 2048
 bench:
+  top_k: 5  # corridors optimised per call (one batched solve); the gate picks the cheapest safe one
   # 4 test worlds x 12 episodes x 3 planners (48 each) + a sweep of 4 seeds x 4 worlds (16 a point) x 3 more
   # speeds x 2 planners: 240 episodes, ~2,500 episode-seconds at ~14 s a classical and <= 8 s a learned
   # episode -> ~21 min with --workers 2; the latency calibration ~1 min, the ablation < 1 min.
