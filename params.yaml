@@ -207,6 +207,7 @@ sim:
     check_dt: 0.05
 bench:
   top_k: 5
+  fallback_k: 15
   noopt_optimize: true
   max_test_samples: 0
   episodes_per_world: 12

@@ -24,6 +24,7 @@ train:
     samples_per_epoch: 2048
 bench:
   top_k: 5  # corridors optimised per call (one batched solve); the gate picks the cheapest safe one
+  fallback_k: 15  # none of them flies: the next 15 in one more batch (joint model at rest: 12 -> 15 of 20 test images)
   # 4 test worlds x 12 episodes x 3 planners (48 each) + a sweep of 4 seeds x 4 worlds (16 a point) x 3 more
   # speeds x 2 planners: 240 episodes, ~2,500 episode-seconds at ~14 s a classical and <= 8 s a learned
   # episode -> ~21 min with --workers 2; the latency calibration ~1 min, the ablation < 1 min.

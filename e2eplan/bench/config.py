@@ -31,6 +31,9 @@ class BenchConfig:
 
     top_k: int = param(3, ge=1, le=64)
     """Primitives (corridors) the learned planners optimise per call; the lowest-cost feasible one wins."""
+    fallback_k: int = param(0, ge=0, le=256)
+    """When none of the top-k corridors converges and passes the depth gate, the learned planners
+    optimise and gate the network's next ``fallback_k`` primitives in one more batch (0: brake)."""
     noopt_optimize: bool = True
     """Whether ``learned-noopt`` (the imitation model) also optimises its corridors at inference,
     as the paper's ablation does (True); False flies it as a spline through the top-1 cube centres

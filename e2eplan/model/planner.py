@@ -15,7 +15,11 @@ Order of one ``plan`` call, each step timed into ``latency_ms``:
 4. *gate* (when the planner has a :class:`~e2eplan.model.gate.DepthGate`): every candidate checked
    against the depth image it was planned from (map-free: inflated samples in front of the
    measured depth; unknown near the camera is unsafe);
-5. *selection*: the lowest-cost candidate that converged, is feasible and passed the gate.
+5. *selection*: the lowest-cost candidate that converged, is feasible and passed the gate. When
+   none did and ``fallback_k`` > 0, the network's next ``fallback_k`` primitives (its corridor head
+   ran on them in step 2, one batch) are optimised and gated in one more batch first: the network's
+   own ranking, further down, instead of braking while a usable corridor is ranked 6th.
+   ``latency_ms`` adds both batches to *optimisation* and *gate* (the gate's image setup included).
 
 Boundary states (DESIGN §8): head (0, v, a) in the planning frame, tail (last cube centre, 0, 0)
 (the goal for the arrival corridor). Never NaN: when no candidate is usable the result has
@@ -139,9 +143,11 @@ class LearnedPlanner:
 
     def __init__(self, net: PlannerNet, *, top_k: int = 3, optimize: bool = True, pieces: int = 4, lam: int = 5,
                  limits: Limits | None = None, rho: float = DEFAULT_RHO, options: SolverOptions | None = None,
-                 horizon: float = 8.0, gate=None, arrival: bool = True) -> None:
+                 horizon: float = 8.0, gate=None, arrival: bool = True, fallback_k: int = 0) -> None:
         if isinstance(top_k, bool) or not isinstance(top_k, numbers.Integral) or top_k < 1:
             raise ValueError(f"top_k must be an integer >= 1, got {top_k!r}")
+        if isinstance(fallback_k, bool) or not isinstance(fallback_k, numbers.Integral) or fallback_k < 0:
+            raise ValueError(f"fallback_k must be an integer >= 0, got {fallback_k!r}")
         for name, flag in (("optimize", optimize), ("arrival", arrival)):
             if not isinstance(flag, (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {flag!r}")
@@ -151,6 +157,7 @@ class LearnedPlanner:
             raise ValueError(f"horizon must be > 0, got {horizon!r}")
         self.net = net.eval()
         self.top_k, self.optimize, self.arrival = int(top_k), bool(optimize), bool(arrival)
+        self.fallback_k = int(fallback_k)
         self.pieces, self.lam = int(pieces), int(lam)
         self.limits = Limits() if limits is None else limits
         self.rho = float(rho)
@@ -204,35 +211,33 @@ class LearnedPlanner:
         dt = torch.from_numpy(d)[None]
         v, a, g = (torch.from_numpy(x.astype(np.float32))[None] for x in state)
         t1 = time.perf_counter()
+        n_net = (self.top_k + self.fallback_k) if self.optimize else 1
         with torch.inference_mode():
-            prim, centers, half = self.net.top_k(dt, v, a, g, self.top_k if self.optimize else 1)
+            prim, centers, half = self.net.top_k(dt, v, a, g, n_net)
         prim, centers, half = prim[0].numpy().astype(np.int64), centers[0].double().numpy(), half[0].double().numpy()
         t2 = time.perf_counter()
         head = np.stack([np.zeros(3), state[0], state[1]])
-        if self.optimize:
-            prim, centers, half, tail = self._with_arrival(prim, centers, half, state[2])
-            from e2eplan.opt import plan_in_cubes_batch
-
-            k = len(prim)
-            res = plan_in_cubes_batch(np.repeat(head[None], k, 0), tail, centers, half, self.limits, rho=self.rho,
-                                      options=self.options, pieces=self.pieces)
-            coeffs, T, cost, energy, ok = res.coeffs, res.T, res.cost, res.energy, res.ok
-        else:
-            k = 1
-            coeffs, T, cost, energy, ok = self._spline(head, centers[0])
-        t3 = time.perf_counter()
-        finite = np.isfinite(cost) & np.isfinite(coeffs.reshape(k, -1)).all(1) & np.isfinite(T).all(1) & (T > 0).all(1)
-        usable = ok & finite
-        total_T = np.where(finite, np.where(np.isfinite(T), T, 0.0).sum(1), 0.0)
-        if self.gate is not None and finite.any():
+        if self.gate is not None:
             self.gate.set_image(d)
-            cf = np.where(finite[:, None, None, None], coeffs, 0.0)
-            Tf = np.where(finite[:, None], T, 1.0)
-            g_res = self.gate.check(cf, Tf, R, t_cam)
-            safe, safe_until = np.asarray(g_res.safe, bool) & finite, np.where(finite, g_res.safe_until, 0.0)
+        image_ms = 1e3 * (time.perf_counter() - t2)
+        if self.optimize:
+            first = min(self.top_k, len(prim))
+            rest = (prim[first:], centers[first:], half[first:])
+            prim, centers, half, tail = self._with_arrival(prim[:first], centers[:first], half[:first], state[2])
+            sol, ms = self._solve_and_gate(head, tail, centers, half, R, t_cam)
+            if not (sol[4] & sol[6]).any() and rest[0].size:  # nothing of the top-k flies: the next primitives, one more batch
+                tail2 = np.zeros((rest[0].size, 3, 3))
+                tail2[:, 0] = rest[1][:, -1]
+                sol2, ms2 = self._solve_and_gate(head, tail2, rest[1], rest[2], R, t_cam)
+                sol = tuple(np.concatenate([x, y]) for x, y in zip(sol, sol2))
+                prim, centers, half = np.concatenate([prim, rest[0]]), np.concatenate([centers, rest[1]]), np.concatenate([half, rest[2]])
+                ms = [x + y for x, y in zip(ms, ms2)]
         else:
-            safe, safe_until = finite.copy(), total_T
-        t4 = time.perf_counter()
+            t_opt = time.perf_counter()
+            raw = self._spline(head, centers[0])
+            sol, ms = self._gate(*raw, R, t_cam, time.perf_counter() - t_opt)
+        ms[1] += image_ms
+        coeffs, T, cost, energy, usable, finite, safe, safe_until = sol
         cand_cost = np.where(usable & safe, cost, np.inf)
         if (usable & safe).any():
             j, reason = int(np.argmin(cand_cost)), ""
@@ -251,9 +256,37 @@ class LearnedPlanner:
             out.reason = reason
         t5 = time.perf_counter()
         out.candidates, out.candidate_cost, out.gate_safe = prim, cand_cost, safe
-        out.latency_ms = {"preprocess": 1e3 * (t1 - t0), "network": 1e3 * (t2 - t1), "optimisation": 1e3 * (t3 - t2),
-                          "gate": 1e3 * (t4 - t3), "selection": 1e3 * (t5 - t4), "total": 1e3 * (t5 - t0)}
+        total = 1e3 * (t5 - t0)
+        out.latency_ms = {"preprocess": 1e3 * (t1 - t0), "network": 1e3 * (t2 - t1), "optimisation": ms[0], "gate": ms[1],
+                          "selection": max(total - 1e3 * (t2 - t0) - ms[0] - ms[1], 0.0), "total": total}
         return out
+
+    def _solve_and_gate(self, head, tail, centers, half, R, t_cam):
+        """k corridors (centres (k, Nλ, 3), half (k, Nλ), tails (k, 3, 3)) from ``head`` in one batched
+        solve, then the gate → ((coeffs, T, cost, energy, usable, finite, safe, safe_until), [ms optimisation, ms gate])."""
+        from e2eplan.opt import plan_in_cubes_batch
+
+        t0 = time.perf_counter()
+        k = centers.shape[0]
+        res = plan_in_cubes_batch(np.repeat(head[None], k, 0), tail, centers, half, self.limits, rho=self.rho,
+                                  options=self.options, pieces=self.pieces)
+        return self._gate(res.coeffs, res.T, res.cost, res.energy, res.ok, R, t_cam, time.perf_counter() - t0)
+
+    def _gate(self, coeffs, T, cost, energy, ok, R, t_cam, opt_s: float):
+        """Usable (converged, feasible, finite) and gate-safe flags of k solved candidates (the gate's
+        image set by the caller) → ((coeffs, T, cost, energy, usable, finite, safe, safe_until), [ms, ms])."""
+        t0 = time.perf_counter()
+        k = coeffs.shape[0]
+        finite = np.isfinite(cost) & np.isfinite(coeffs.reshape(k, -1)).all(1) & np.isfinite(T).all(1) & (T > 0).all(1)
+        usable = ok & finite
+        if self.gate is not None and finite.any():
+            cf = np.where(finite[:, None, None, None], coeffs, 0.0)
+            Tf = np.where(finite[:, None], T, 1.0)
+            g_res = self.gate.check(cf, Tf, R, t_cam)
+            safe, safe_until = np.asarray(g_res.safe, bool) & finite, np.where(finite, g_res.safe_until, 0.0)
+        else:
+            safe, safe_until = finite.copy(), np.where(finite, np.where(np.isfinite(T), T, 0.0).sum(1), 0.0)
+        return (coeffs, T, cost, energy, usable, finite, safe, safe_until), [1e3 * opt_s, 1e3 * (time.perf_counter() - t0)]
 
     def _with_arrival(self, prim, centers, half, goal):
         """The network's k corridors (tails None: their last centres) plus, when the goal is closer

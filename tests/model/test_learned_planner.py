@@ -82,20 +82,23 @@ def test_bad_arguments_are_refused(kwargs):
 
 
 class FakeGate:
-    """Marks the candidates in ``safe_rows`` safe (everything else unsafe from t = 0)."""
+    """Marks the candidates in ``safe_rows`` safe (everything else unsafe from t = 0); rows are
+    numbered across the checks of one image (a fallback batch continues the numbering)."""
 
     def __init__(self, safe_rows):
-        self.safe_rows, self.images, self.calls = set(safe_rows), 0, []
+        self.safe_rows, self.images, self.calls, self.seen = set(safe_rows), 0, [], 0
 
     def set_image(self, depth):
         self.images += 1
+        self.seen = 0
 
     def check(self, coeffs, durations, R, t, t_from=0.0):
         from types import SimpleNamespace
 
         k = coeffs.shape[0]
         self.calls.append((coeffs.shape, R.copy(), t.copy()))
-        safe = np.array([i in self.safe_rows for i in range(k)])
+        safe = np.array([self.seen + i in self.safe_rows for i in range(k)])
+        self.seen += k
         return SimpleNamespace(safe=safe, safe_until=np.where(safe, durations.sum(1), 0.0), unknown=np.zeros(k, bool))
 
 
@@ -177,3 +180,21 @@ def test_the_real_gate_refuses_every_corridor_through_a_wall_and_passes_open_spa
     assert 0.0 < wall.safe_until < wall.durations.sum()
     p = poly.evaluate(wall.coeffs, wall.durations, np.array([wall.safe_until]), 0)[0]
     assert p[0] + 0.25 <= 3.0 + 1e-9
+
+
+def test_the_fallback_batch_flies_a_lower_ranked_corridor_only_when_the_top_k_all_fail():
+    depth = np.full((ARCH.height, ARCH.width), 20.0, np.float32)
+    state = (np.array([1.0, 0, 0]), np.zeros(3), np.array([8.0, 0, 0]))
+    ranked = LearnedPlanner(make_net(), top_k=5).plan(depth, *state).candidates  # the network's full ranking (K = 5)
+    gate = FakeGate({3})  # batch 1 = the top 2 (rows 0, 1), batch 2 = ranks 3..5 (rows 2, 3, 4): only rank 4 is safe
+    out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate).plan(depth, *state)
+    assert out.ok and out.primitive == int(ranked[3]) and len(out.candidates) == 5
+    assert out.candidates.tolist() == ranked.tolist() and out.gate_safe.tolist() == [False, False, False, True, False]
+    assert len(gate.calls) == 2 and gate.images == 1
+    assert set(out.latency_ms) == LATENCY_KEYS and out.latency_ms["total"] >= out.latency_ms["optimisation"] + out.latency_ms["gate"]
+    # a top-k candidate that flies: no second batch
+    gate = FakeGate({1})
+    out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate).plan(depth, *state)
+    assert out.ok and out.primitive == int(ranked[1]) and len(out.candidates) == 2 and len(gate.calls) == 1
+    with pytest.raises(ValueError, match="fallback_k"):
+        LearnedPlanner(make_net(), fallback_k=-1)

@@ -232,7 +232,7 @@ def _load(model: str, mtime_ns: int):
 
 
 def load_learned(model: str | os.PathLike, *, top_k: int, optimize: bool, v_max: float | None = None,
-                 rho: float | None = None, gate: bool = True):
+                 rho: float | None = None, gate: bool = True, fallback_k: int = 0):
     """A :class:`~e2eplan.model.planner.LearnedPlanner` from a model file, with the objective the
     model was trained with (pieces, λ, limits, ρ, horizon from its stored config), the speed limit
     replaced by ``v_max`` and the time weight by ``rho`` when given, and (``gate``) the model's
@@ -248,7 +248,7 @@ def load_learned(model: str | os.PathLike, *, top_k: int, optimize: bool, v_max:
     limits = common.limits if v_max is None else dataclasses.replace(common.limits, v_max=float(v_max))
     return LearnedPlanner(net, top_k=top_k, optimize=optimize, pieces=common.pieces, lam=common.lam, limits=limits,
                           rho=common.rho if rho is None else float(rho), horizon=common.horizon,
-                          gate=make_gate(common) if gate else None), mode, common
+                          gate=make_gate(common) if gate else None, fallback_k=fallback_k), mode, common
 
 
 def require_mode(kind: PlannerKind, mode: str, model: str | os.PathLike) -> None:
@@ -269,7 +269,8 @@ def learned_planner(kind: PlannerKind | str, params, model: str | os.PathLike | 
         raise ConfigError(f"planner {kind.value!r} needs --model model.h5")
     b = params.bench
     optimize = True if kind is PlannerKind.LEARNED else bool(b.noopt_optimize)
-    planner, mode, common = load_learned(model, top_k=b.top_k, optimize=optimize, v_max=v_max, rho=rho, gate=gate)
+    planner, mode, common = load_learned(model, top_k=b.top_k, optimize=optimize, v_max=v_max, rho=rho, gate=gate,
+                                         fallback_k=b.fallback_k)
     require_mode(kind, mode, model)
     from e2eplan.model.io import check_settings  # run settings the model overrides: refused unless flown at a given v_max (and its ρ)
     check_settings(common, params.common, model, allow=("limits.v_max", "rho") if v_max is not None else ("rho",) if rho is not None else ())
