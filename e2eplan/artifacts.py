@@ -368,6 +368,16 @@ def check_output(
     return path
 
 
+def recorded_inputs(path: str | os.PathLike, schema) -> dict:
+    """The ``inputs`` root attribute of an artifact (input name → {path, content_sha256}), as
+    :func:`write_artifact` records it; ArtifactError naming the file when it is not JSON."""
+    with open_artifact(path, schema) as f:
+        try:
+            return json.loads(f.attrs.get("inputs", "{}"))
+        except (TypeError, ValueError):
+            raise ArtifactError(f"{path}: root attribute 'inputs' is not valid JSON") from None
+
+
 def check_output_dir(path: str | os.PathLike, *, option: str = "--out", inputs: Iterable[str | os.PathLike] = (),
                      owned: Iterable[str] | None = None) -> Path:
     """Refuse an output folder before any work, leaving nothing behind (ConfigError, exit 2): an

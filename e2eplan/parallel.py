@@ -15,6 +15,7 @@ waiting for them.
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import os
 import signal
@@ -46,6 +47,15 @@ def progress_bar(unit: str, *, disable: bool = False) -> Progress:
         disable=disable,
         transient=False,
     )
+
+
+def episode_runs(episodes: int, groups: int, workers: int) -> list[range]:
+    """Runs of consecutive episode indices 0..episodes−1 to shard each of ``groups`` worlds into:
+    about 4 shards per worker in all, never empty. The split is a matter of speed only: every
+    episode is seeded on its own, so results do not depend on it."""
+    per_group = max(1, min(episodes, math.ceil(4 * workers / max(1, groups))))
+    chunk = max(1, math.ceil(episodes / per_group))
+    return [range(s, min(s + chunk, episodes)) for s in range(0, episodes, chunk)]
 
 
 def run_shards(

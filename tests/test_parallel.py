@@ -35,3 +35,15 @@ def test_bad_worker_count_and_unreachable_scheduler():
         run_shards(_square, [1], workers=0, quiet=True)
     with pytest.raises(E2eplanError, match="cannot reach Dask scheduler"):
         run_shards(_square, [1], scheduler="tcp://127.0.0.1:9", quiet=True)
+
+
+def test_episode_runs_cover_every_episode_once_in_order():
+    from e2eplan.parallel import episode_runs
+
+    for episodes in (1, 2, 5, 16, 17):
+        for groups in (1, 3, 12):
+            for workers in (1, 2, 8):
+                runs = episode_runs(episodes, groups, workers)
+                assert [e for r in runs for e in r] == list(range(episodes))
+                assert all(len(r) > 0 for r in runs)
+    assert len(episode_runs(16, 2, 2)) == 4  # 4 shards per worker over 2 worlds: 4 runs of 4 a world

@@ -24,7 +24,6 @@ for any worker count.
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections import Counter
 from pathlib import Path
@@ -32,11 +31,11 @@ from pathlib import Path
 import numpy as np
 
 from e2eplan.aggregate.visit import Shard, ShardResult, fly_shard
-from e2eplan.artifacts import open_artifact, require_attr_match
+from e2eplan.artifacts import open_artifact, recorded_inputs, require_attr_match
 from e2eplan.config import Params, stage_config
 from e2eplan.errors import ArtifactError, ConfigError
 from e2eplan.expert.io import ExpertTable
-from e2eplan.parallel import run_shards
+from e2eplan.parallel import episode_runs, run_shards
 from e2eplan.primitives.io import PRIMITIVES_SCHEMA, PrimitiveLibrary, read_primitives
 from e2eplan.render.dataset_io import NO_EXPERT_ROW
 from e2eplan.render.stage import sample_labels, write_samples
@@ -70,14 +69,6 @@ def choose_worlds(records: list[WorldRecord], names: list[str] | tuple[str, ...]
     return chosen
 
 
-def _recorded_inputs(path: str | os.PathLike, schema) -> dict:
-    with open_artifact(path, schema) as f:
-        try:
-            return json.loads(f.attrs.get("inputs", "{}"))
-        except (TypeError, ValueError):
-            raise ArtifactError(f"{path}: root attribute 'inputs' is not valid JSON") from None
-
-
 def _content_hash(path: str | os.PathLike, schema) -> str:
     with open_artifact(path, schema) as f:
         return str(f.attrs.get("content_sha256", ""))
@@ -94,7 +85,7 @@ def check_model(params: Params, model: str | os.PathLike, lib: PrimitiveLibrary,
     if not np.allclose(net.primitives.numpy(), lib.primitives, atol=1e-5):
         raise ArtifactError(f"{model}: trained with another primitive library than {lib.path} (the K = {lib.k} primitives differ)")
     lib.require_compatible(pieces=common.pieces, lam=common.lam, horizon=common.horizon)
-    inputs = _recorded_inputs(model, MODEL_SCHEMA)
+    inputs = recorded_inputs(model, MODEL_SCHEMA)
     for key, path, schema, verb in (("primitives", lib.path, PRIMITIVES_SCHEMA, "with"), ("worlds", worlds, WORLDS_SCHEMA, "on")):
         want = (inputs.get(key) or {}).get("content_sha256")
         have = _content_hash(path, schema)
@@ -111,12 +102,10 @@ def make_shards(params: Params, chosen: list[WorldRecord], model: str | os.PathL
     not depend on the split: every episode is flown and labelled on its own)."""
     cfg = params.aggregate
     E = cfg.episodes_per_world
-    per_world = max(1, min(E, math.ceil(4 * workers / max(1, len(chosen)))))
-    chunk = math.ceil(E / per_world)
     shards = []
     for rec in chosen:
-        for s in range(0, E, chunk):
-            episodes = tuple(range(s, min(s + chunk, E)))
+        for run in episode_runs(E, len(chosen), workers):
+            episodes = tuple(run)
             shards.append(Shard(params=params, model=str(model), world_index=rec.index, world_name=rec.name,
                                 columns=rec.world.columns, rings=rec.world.rings, size=rec.world.size, episodes=episodes,
                                 seeds=tuple(episode_seed(cfg.seed, round_, rec.index, e) for e in episodes)))

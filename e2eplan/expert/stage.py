@@ -9,7 +9,6 @@ its perturbed starts' rows (``record_experts.perturbed_per_state``, :mod:`e2epla
 
 from __future__ import annotations
 
-import math
 import os
 from collections import Counter
 from dataclasses import asdict, dataclass, field
@@ -24,7 +23,7 @@ from e2eplan.expert.io import SPLIT_CODES, ExpertTable, write_experts
 from e2eplan.expert.perturb import PERTURBED_STEP, perturb_episode
 from e2eplan.expert.planner import PlannerSettings, run_episode
 from e2eplan.geometry import World
-from e2eplan.parallel import run_shards
+from e2eplan.parallel import episode_runs, run_shards
 from e2eplan.world.io import read_worlds
 
 
@@ -135,14 +134,12 @@ def make_shards(params: Params, worlds_path: str | os.PathLike, workers: int) ->
     records = read_worlds(worlds_path)
     cfg, st = params.record_experts, settings_of(params)
     E = cfg.episodes_per_world
-    per_world = max(1, min(E, math.ceil(4 * workers / max(1, len(records)))))
-    chunk = math.ceil(E / per_world)
     shards = []
     for rec in records:
-        for s in range(0, E, chunk):
+        for run in episode_runs(E, len(records), workers):
             shards.append(Shard(cfg=cfg, settings=st, world_index=rec.index, split=SPLIT_CODES[rec.split],
                                 columns=rec.world.columns, rings=rec.world.rings, size=rec.world.size,
-                                episodes=tuple(range(s, min(s + chunk, E)))))
+                                episodes=tuple(run)))
     return shards
 
 

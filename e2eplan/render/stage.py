@@ -13,14 +13,13 @@ in experts-row order, ``block_images`` at a time, so the file is the same for an
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from e2eplan.artifacts import open_artifact, require_attr_match, write_artifact, write_dataset
+from e2eplan.artifacts import open_artifact, recorded_inputs, require_attr_match, write_artifact, write_dataset
 from e2eplan.config import Params, stage_config
 from e2eplan.errors import ArtifactError
 from e2eplan.expert.io import ExpertTable, read_experts
@@ -71,18 +70,10 @@ def _stored_hash(path: str | os.PathLike, schema) -> str:
         return str(f.attrs.get("content_sha256", ""))
 
 
-def _inputs_of(path: str | os.PathLike, schema) -> dict:
-    with open_artifact(path, schema) as f:
-        try:
-            return json.loads(f.attrs.get("inputs", "{}"))
-        except (TypeError, ValueError):
-            raise ArtifactError(f"{path}: root attribute 'inputs' is not valid JSON") from None
-
-
 def _require_built_from(path, schema, key: str, upstream, upstream_schema, verb: str) -> None:
     """Refuse ``path`` unless its recorded input ``key`` has the content hash of ``upstream``."""
     upstream_hash = _stored_hash(upstream, upstream_schema)
-    rec = _inputs_of(path, schema).get(key)
+    rec = recorded_inputs(path, schema).get(key)
     if not rec or "content_sha256" not in rec:
         raise ArtifactError(f"{path}: records no {key} input; cannot tell whether it was {verb} from {upstream}")
     if rec["content_sha256"] != upstream_hash:
