@@ -1,17 +1,27 @@
-"""Planner latency at batch 1 on one core, and training throughput of both modes.
+"""Planner latency at batch 1 on one core (torch and ONNX Runtime), and training throughput of both modes.
 
     python benchmarks/bench_planner.py --model model.h5 --primitives primitives.h5 \
-        --dataset dataset.h5 --worlds worlds.h5 [--plans 300] [--steps 6]
+        --dataset dataset.h5 --worlds worlds.h5 [--plans 300] [--steps 6] \
+        [--backend torch|onnxruntime|both] [--onnx-options] [--no-throughput]
 
-Latency (a subprocess with torch, numba and BLAS on 1 thread): ``LearnedPlanner.plan`` on val
-depth images of the dataset with their states, after a warm-up; p50 / p90 of the network
-(encoder, logits, top-k corridors), the optimisation (``plan_in_cubes_batch`` of the k corridors)
-and the total (depth in → trajectory out), for top-1, top-3 and the unoptimised spline baseline.
+Latency (a subprocess with torch, numba, BLAS and ONNX Runtime on 1 thread): ``LearnedPlanner.plan``
+on val depth images of the dataset with their states, after a warm-up, each image planned by every
+``--backend`` in turn (so both see the same machine load); p50 / p90 of every part of
+``latency_ms`` (preprocess, network: encoder, logits, top-k corridors; optimisation:
+``plan_in_cubes_batch`` of the k corridors; gate; selection; total: depth in → trajectory out),
+for top-1, top-3 and the unoptimised spline baseline.
 
-Throughput (a subprocess with the default threads, 2 on this machine): training steps of the
-default schedule's batch on train samples, after one warm-up step; samples/s of imitation and of
-joint mode (the layer's solve, Newton polish and implicit backward included), and for joint the
-share of the step spent in the layer's forward.
+Network only (same subprocess): ``PlannerNet.top_k`` under ``torch.inference_mode`` against
+``OrtNetwork.top_k`` (the exported graph, one thread, all graph optimisations) at batch 1, k = 3,
+on the same images, interleaved. ``--onnx-options`` adds ONNX Runtime variants: the graph
+optimisation levels, no thread spinning, I/O binding with preallocated inputs, and int8 dynamic
+quantisation (``onnxruntime.quantization.quantize_dynamic``: speed, the largest |difference| of
+centres and half sides from the float32 network and how often its top-3 differs).
+
+Throughput (a subprocess with the default threads, 2 on this machine; ``--no-throughput`` skips
+it): training steps of the default schedule's batch on train samples, after one warm-up step;
+samples/s of imitation and of joint mode (the layer's solve, Newton polish and implicit backward
+included), and for joint the share of the step spent in the layer's forward.
 """
 
 from __future__ import annotations
@@ -24,6 +34,20 @@ import sys
 import time
 
 
+PARTS = ("preprocess", "network", "optimisation", "gate", "selection", "total")
+"""The parts of ``LearnedPlanner.plan``'s ``latency_ms``."""
+
+
+def _backends(args) -> list[str]:
+    return ["torch", "onnxruntime"] if args.backend == "both" else [args.backend]
+
+
+def _stats(values) -> dict:
+    import numpy as np
+
+    return {"p50": float(np.percentile(values, 50)), "p90": float(np.percentile(values, 90))}
+
+
 def _latency(args) -> dict:
     import numpy as np
     import torch
@@ -34,22 +58,146 @@ def _latency(args) -> dict:
 
     ds = read_dataset(args.dataset)
     rows = np.flatnonzero(ds.split == 1)[: args.plans]
-    out = {}
+    out = {"plans": len(rows), "backends": _backends(args)}
     for name, k, opt in (("top1", 1, True), ("top3", 3, True), ("spline", 1, False)):
-        planner = LearnedPlanner.from_files(args.model, args.primitives, top_k=k, optimize=opt)
-        for r in rows[:5]:  # warm-up: numba cache load, torch kernels
-            planner.plan(ds.depth_m(r), ds.velocity[r], ds.acceleration[r], ds.goal[r])
-        lat = {key: [] for key in ("network", "optimisation", "total")}
-        ok = 0
+        planners = {b: LearnedPlanner.from_files(args.model, args.primitives, top_k=k, optimize=opt, backend=b) for b in _backends(args)}
+        for planner in planners.values():
+            for r in rows[:5]:  # warm-up: numba cache load, torch kernels, ORT's first run
+                planner.plan(ds.depth_m(r), ds.velocity[r], ds.acceleration[r], ds.goal[r])
+        lat = {b: {key: [] for key in PARTS} for b in planners}
+        ok = {b: 0 for b in planners}
         for r in rows:
-            res = planner.plan(ds.depth_m(r), ds.velocity[r], ds.acceleration[r], ds.goal[r])
-            ok += res.ok
-            for key in lat:
-                lat[key].append(res.latency_ms[key])
-        out[name] = {key: {"p50": float(np.percentile(v, 50)), "p90": float(np.percentile(v, 90))} for key, v in lat.items()}
-        out[name]["ok"] = ok / len(rows)
-    out["plans"] = len(rows)
+            for b, planner in planners.items():  # every backend on the same image, one after the other
+                res = planner.plan(ds.depth_m(r), ds.velocity[r], ds.acceleration[r], ds.goal[r])
+                ok[b] += res.ok
+                for key in PARTS:
+                    lat[b][key].append(res.latency_ms[key])
+        out[name] = {b: {**{key: _stats(v) for key, v in lat[b].items()}, "ok": ok[b] / len(rows)} for b in planners}
+    out["network_only"] = _network_only(args, ds, rows)
     return out
+
+
+def _network_only(args, ds, rows) -> dict:
+    """The network step alone at batch 1, k = 3: torch against ONNX Runtime (and with
+    ``--onnx-options`` its variants), interleaved on the same images → name → p50 / p90 ms (and
+    for int8 its differences from float32)."""
+    import time
+
+    import numpy as np
+    import torch
+
+    from e2eplan.model.io import load_trained
+    from e2eplan.model.onnx import OrtNetwork, export_bytes
+
+    net, _, _ = load_trained(args.model)
+    net.eval()
+    k = 3
+    x = [(ds.depth_m(r)[None].astype(np.float32), *(np.asarray(a[r], np.float32)[None] for a in (ds.velocity, ds.acceleration, ds.goal)))
+         for r in rows[: min(len(rows), 100)]]
+
+    def run_torch(inp):
+        with torch.inference_mode():
+            return [t.numpy() for t in net.top_k(*(torch.from_numpy(a) for a in inp), k)]
+
+    variants = {}
+    if "torch" in _backends(args):
+        variants["torch"] = run_torch
+    if "onnxruntime" not in _backends(args):
+        return _time_variants(variants, x, time)
+    graph = export_bytes(net)
+    ort_net = OrtNetwork(graph)
+    variants["onnxruntime"] = lambda inp: ort_net.top_k(*inp, k)
+    extra = {}
+    if args.onnx_options:
+        import onnxruntime as ort
+
+        for level in ("disable", "basic", "extended"):
+            o = OrtNetwork(graph, optimization=level)
+            variants[f"ort-{level}"] = (lambda o: lambda inp: o.top_k(*inp, k))(o)
+        from e2eplan.model.onnx import session_options
+
+        so = session_options()
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        nospin = ort.InferenceSession(graph, so, providers=["CPUExecutionProvider"])
+        variants["ort-no-spinning"] = lambda inp: _raw_run(nospin, inp, k)
+        variants["ort-iobinding"] = _iobinding(ort_net.session, x[0], k)
+        q = _quantized(graph)
+        qsession = ort.InferenceSession(q, session_options(), providers=["CPUExecutionProvider"])
+        variants["ort-int8-dynamic"] = lambda inp: _raw_run(qsession, inp, k)
+        diff_c = diff_h = 0.0
+        same = 0
+        for inp in x:
+            want, got = run_torch(inp), _raw_run(qsession, inp, k)
+            same += bool(np.array_equal(want[0], got[0]))
+            diff_c, diff_h = max(diff_c, float(np.abs(want[1] - got[1]).max())), max(diff_h, float(np.abs(want[2] - got[2]).max()))
+        extra = {"int8": {"max_abs_centers_m": diff_c, "max_abs_half_m": diff_h, "same_top3": same / len(x),
+                          "bytes": len(q), "fp32_bytes": len(graph)}}
+    return {**_time_variants(variants, x, time), **extra}
+
+
+def _raw_run(session, inp, k):
+    import numpy as np
+
+    return session.run(["primitive", "centers", "half"], {"depth": inp[0], "velocity": inp[1], "acceleration": inp[2], "goal": inp[3],
+                                                           "k": np.array([k], np.int64)})
+
+
+def _iobinding(session, first, k):
+    """ONNX Runtime with I/O binding: inputs bound once to preallocated buffers, copied into per call."""
+    import numpy as np
+    import onnxruntime as ort
+
+    bufs = [np.zeros_like(a) for a in first]
+    binding = session.io_binding()
+    for name, buf in zip(("depth", "velocity", "acceleration", "goal"), bufs):
+        binding.bind_ortvalue_input(name, ort.OrtValue.ortvalue_from_numpy(buf))
+    kbuf = np.array([k], np.int64)
+    binding.bind_ortvalue_input("k", ort.OrtValue.ortvalue_from_numpy(kbuf))
+
+    def run(inp):
+        for buf, a in zip(bufs, inp):
+            np.copyto(buf, a)
+        for name in ("primitive", "centers", "half"):
+            binding.bind_output(name)
+        session.run_with_iobinding(binding)
+        return binding.copy_outputs_to_cpu()
+
+    return run
+
+
+def _quantized(graph: bytes) -> bytes:
+    """The graph with int8 dynamic quantisation of its weights (MatMul / Gemm / Conv)."""
+    import logging
+    import tempfile
+    from pathlib import Path
+
+    from onnxruntime.quantization import QuantType, quantize_dynamic
+
+    logging.getLogger().setLevel(logging.ERROR)  # its "run pre-processing first" notice
+    with tempfile.TemporaryDirectory() as d:
+        Path(d, "fp32.onnx").write_bytes(graph)
+        quantize_dynamic(Path(d, "fp32.onnx"), Path(d, "int8.onnx"), weight_type=QuantType.QInt8)
+        return Path(d, "int8.onnx").read_bytes()
+
+
+def _time_variants(variants, x, time) -> dict:
+    """Warm-up, then 5 rounds over the images, every variant on each image in a seeded random order
+    (none always runs right after another's cache misses) → name → p50 / p90 ms."""
+    import numpy as np
+
+    for f in variants.values():
+        for inp in x[:5]:
+            f(inp)
+    names = list(variants)
+    rng = np.random.default_rng(0)
+    times = {n: [] for n in names}
+    for _ in range(5):
+        for inp in x:
+            for i in rng.permutation(len(names)):
+                t0 = time.perf_counter()
+                variants[names[i]](inp)
+                times[names[i]].append(1e3 * (time.perf_counter() - t0))
+    return {n: _stats(v) for n, v in times.items()}
 
 
 def _throughput(args) -> dict:
@@ -122,6 +270,10 @@ def main() -> None:
     ap.add_argument("--worlds", required=True)
     ap.add_argument("--plans", type=int, default=300)
     ap.add_argument("--steps", type=int, default=6)
+    ap.add_argument("--backend", choices=("torch", "onnxruntime", "both"), default="both",
+                    help="the planner's network runtime(s) to time (default both, on the same images)")
+    ap.add_argument("--onnx-options", action="store_true", help="also time ONNX Runtime variants (optimisation levels, int8)")
+    ap.add_argument("--no-throughput", action="store_true", help="latency only (no training steps)")
     ap.add_argument("--part", choices=("latency", "throughput"), default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.part == "latency":
@@ -132,7 +284,8 @@ def main() -> None:
         return
     results = {}
     one = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
-    for part, env in (("latency", one), ("throughput", dict(os.environ))):
+    parts = (("latency", one),) + (() if args.no_throughput else (("throughput", dict(os.environ)),))
+    for part, env in parts:
         proc = subprocess.run([sys.executable, __file__, *sys.argv[1:], "--part", part], env=env, capture_output=True, text=True)
         if proc.returncode:
             sys.exit(proc.stderr)
@@ -140,14 +293,23 @@ def main() -> None:
     lat = results["latency"]
     print(f"planner latency, batch 1, one core, {lat['plans']} val images (ms, p50 / p90):")
     for name in ("top1", "top3", "spline"):
-        r = lat[name]
-        print(f"  {name:6s}  network {r['network']['p50']:.2f} / {r['network']['p90']:.2f}   optimisation {r['optimisation']['p50']:.2f} / "
-              f"{r['optimisation']['p90']:.2f}   total {r['total']['p50']:.2f} / {r['total']['p90']:.2f}   ok {100 * r['ok']:.1f} %")
-    thr = results["throughput"]
-    print(f"training throughput ({thr['threads']} threads):")
-    print(f"  imitation  {thr['imitation']['samples_per_s']:.1f} samples/s (batch {thr['imitation']['batch']})")
-    j = thr["joint"]
-    print(f"  joint      {j['samples_per_s']:.1f} samples/s (batch {j['batch']}; the layer's forward is {100 * j['layer_forward_share']:.0f} % of a step)")
+        for b, r in lat[name].items():
+            parts_ = "   ".join(f"{key} {r[key]['p50']:.2f} / {r[key]['p90']:.2f}" for key in PARTS)
+            print(f"  {name:6s} {b:11s}  {parts_}   ok {100 * r['ok']:.1f} %")
+    print("network only, batch 1, k = 3, one thread (ms, p50 / p90):")
+    for n, r in lat["network_only"].items():
+        if n != "int8":
+            print(f"  {n:18s} {r['p50']:.3f} / {r['p90']:.3f}")
+    if "int8" in lat["network_only"]:
+        q = lat["network_only"]["int8"]
+        print(f"  int8 dynamic quantisation: centres within {q['max_abs_centers_m']:.3g} m, half sides within {q['max_abs_half_m']:.3g} m "
+              f"of float32; the same top-3 on {100 * q['same_top3']:.0f} % of the images; {q['bytes']:,} bytes (float32 {q['fp32_bytes']:,})")
+    if "throughput" in results:
+        thr = results["throughput"]
+        print(f"training throughput ({thr['threads']} threads):")
+        print(f"  imitation  {thr['imitation']['samples_per_s']:.1f} samples/s (batch {thr['imitation']['batch']})")
+        j = thr["joint"]
+        print(f"  joint      {j['samples_per_s']:.1f} samples/s (batch {j['batch']}; the layer's forward is {100 * j['layer_forward_share']:.0f} % of a step)")
     print(json.dumps(results))
 
 

@@ -503,6 +503,26 @@ def params_(
     Console(width=max(120, Console().width)).print(table)
 
 
+@app.command("export")
+def export_(
+    model: Annotated[Path, typer.Option("--model", help="Model artifact (schema e2eplan/model), read with every check of the model reader.")] = Path("model.h5"),
+    out: Annotated[Path, typer.Option("--out", help="Output ONNX graph (opset 17): depth, velocity, acceleration, goal, k in; primitive, centers, half, logits out.")] = Path("model.onnx"),
+    debug: DebugOpt = False,
+) -> None:
+    """Write the planner network as one ONNX graph (input normalisation, top-k and corridors inside) for ONNX Runtime."""
+    from e2eplan.model.onnx import onnx_available, write_onnx
+
+    _output(out, [_input(model, "--model")])
+    if not onnx_available():
+        raise E2eplanError("export needs the onnx and onnxruntime packages: pip install 'e2eplan[onnx]'")
+    from e2eplan.model.io import load_trained
+
+    net, _, _ = load_trained(model)
+    worst = write_onnx(net, out)
+    typer.echo(f"checked against the torch network in ONNX Runtime: outputs within {worst:.1e} (relative beyond 1)", err=True)
+    _done(out)
+
+
 def _json_default(value):
     import numpy as np
 

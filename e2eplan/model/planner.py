@@ -4,7 +4,9 @@ Order of one ``plan`` call, each step timed into ``latency_ms``:
 
 1. *preprocess*: the inputs checked (:func:`check_depth`, :func:`check_state`) and turned into
    float32 tensors (non-finite depth reads as no return);
-2. *network*: encoder, primitive logits, the top-k primitives' corridors in one batch;
+2. *network*: encoder, primitive logits, the top-k primitives' corridors in one batch (``backend``
+   torch: the network itself; onnxruntime: its ONNX graph, exported in memory, again when the
+   network's weights change);
 3. *optimisation*: the k corridors — and, when the goal is closer than the horizon, one
    **arrival** corridor that ends at rest at the goal itself (straight cubes of the network's
    largest half side from the origin to the goal) — in one call of the fast batched solver
@@ -95,6 +97,26 @@ def check_state(velocity, acceleration, goal) -> tuple[np.ndarray, np.ndarray, n
     return None if not all(np.all(np.isfinite(a)) for a in out) else tuple(out)
 
 
+BACKENDS = ("torch", "onnxruntime")
+"""Runtimes of the planner's network step: the torch network itself, or its ONNX graph in ONNX
+Runtime (:mod:`e2eplan.model.onnx`; the same outputs to 1e-5, one thread)."""
+
+
+def resolve_backend(backend: str | None) -> str:
+    """A ``backend`` argument → one of :data:`BACKENDS`: None picks onnxruntime when it (and onnx,
+    for the export) can be imported, else torch; anything else raises ValueError, and
+    'onnxruntime' without those packages ImportError naming the extra to install."""
+    from e2eplan.model.onnx import onnx_available
+
+    if backend is None:
+        return "onnxruntime" if onnx_available() else "torch"
+    if not isinstance(backend, str) or backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)} or None, got {backend!r}")
+    if backend == "onnxruntime" and not onnx_available():
+        raise ImportError("backend 'onnxruntime' needs the onnx and onnxruntime packages: pip install 'e2eplan[onnx]'")
+    return backend
+
+
 def level_camera_pose() -> tuple[np.ndarray, np.ndarray]:
     """(R, t) of a level camera at the planning origin: p_optical = R @ p_plan + t."""
     from e2eplan.render.camera import R_BODY_OPTICAL
@@ -143,7 +165,7 @@ class LearnedPlanner:
 
     def __init__(self, net: PlannerNet, *, top_k: int = 3, optimize: bool = True, pieces: int = 4, lam: int = 5,
                  limits: Limits | None = None, rho: float = DEFAULT_RHO, options: SolverOptions | None = None,
-                 horizon: float = 8.0, gate=None, arrival: bool = True, fallback_k: int = 0) -> None:
+                 horizon: float = 8.0, gate=None, arrival: bool = True, fallback_k: int = 0, backend: str | None = None) -> None:
         if isinstance(top_k, bool) or not isinstance(top_k, numbers.Integral) or top_k < 1:
             raise ValueError(f"top_k must be an integer >= 1, got {top_k!r}")
         if isinstance(fallback_k, bool) or not isinstance(fallback_k, numbers.Integral) or fallback_k < 0:
@@ -155,7 +177,13 @@ class LearnedPlanner:
             raise ValueError(f"pieces*lam = {pieces * lam} does not match the network's Nλ = {net.arch.n_points}")
         if not (np.isfinite(horizon) and horizon > 0):
             raise ValueError(f"horizon must be > 0, got {horizon!r}")
+        self.backend = resolve_backend(backend)
         self.net = net.eval()
+        self._ort = None
+        if self.backend == "onnxruntime":  # the network exported in memory (again whenever its weights change)
+            from e2eplan.model.onnx import OrtMirror
+
+            self._ort = OrtMirror(self.net)
         self.top_k, self.optimize, self.arrival = int(top_k), bool(optimize), bool(arrival)
         self.fallback_k = int(fallback_k)
         self.pieces, self.lam = int(pieces), int(lam)
@@ -168,12 +196,12 @@ class LearnedPlanner:
 
     @classmethod
     def from_files(cls, model_h5: str | os.PathLike, primitives_h5: str | os.PathLike, top_k: int = 3, optimize: bool = True,
-                   gate: bool = True) -> "LearnedPlanner":
+                   gate: bool = True, backend: str | None = None) -> "LearnedPlanner":
         """Load a model file and check it against the primitive library (K, Nλ and the primitives themselves).
 
         The objective (pieces, λ, limits, ρ) and the horizon are the ones the model was trained
         with (its stored config); ``gate`` builds a :class:`~e2eplan.model.gate.DepthGate` for the
-        model's camera and ``common.drone_radius``.
+        model's camera and ``common.drone_radius``; ``backend`` as the constructor's.
         """
         from e2eplan.artifacts import require_attr_match
         from e2eplan.errors import ArtifactError
@@ -187,7 +215,7 @@ class LearnedPlanner:
         if not np.allclose(net.primitives.numpy(), lib.primitives, atol=1e-5):
             raise ArtifactError(f"{primitives_h5}: not the primitive library the model {model_h5} was trained with")
         return cls(net, top_k=top_k, optimize=optimize, pieces=common.pieces, lam=common.lam, limits=common.limits,
-                   rho=common.rho, horizon=common.horizon, gate=make_gate(common) if gate else None)
+                   rho=common.rho, horizon=common.horizon, gate=make_gate(common) if gate else None, backend=backend)
 
     # ------------------------------------------------------------------ plan
 
@@ -212,9 +240,12 @@ class LearnedPlanner:
         v, a, g = (torch.from_numpy(x.astype(np.float32))[None] for x in state)
         t1 = time.perf_counter()
         n_net = (self.top_k + self.fallback_k) if self.optimize else 1
-        with torch.inference_mode():
-            prim, centers, half = self.net.top_k(dt, v, a, g, n_net)
-        prim, centers, half = prim[0].numpy().astype(np.int64), centers[0].double().numpy(), half[0].double().numpy()
+        if self._ort is None:
+            with torch.inference_mode():
+                prim, centers, half = (x[0].numpy() for x in self.net.top_k(dt, v, a, g, n_net))
+        else:
+            prim, centers, half = (x[0] for x in self._ort.top_k(self.net, dt.numpy(), v.numpy(), a.numpy(), g.numpy(), n_net))
+        prim, centers, half = prim.astype(np.int64), centers.astype(np.float64), half.astype(np.float64)
         t2 = time.perf_counter()
         head = np.stack([np.zeros(3), state[0], state[1]])
         if self.gate is not None:
