@@ -150,3 +150,101 @@ def test_classical_safe_until_is_the_last_clear_map_sample_before_the_first_bloc
     short = Trajectory(c, np.array([2.5]), 3.0)
     assert pl.safe_until(short, 3.0) == short.t_end and pl.trajectory_safe(short, 3.0)
     assert pl.safe_until(short, 9.0) == 9.0 and not pl.trajectory_safe(short, 9.0)  # nothing left
+
+
+# ---------------------------------------------------------------- the kernel against a plain reference
+
+
+def _cells_crossed(a, b, res):
+    """The voxels (ix, iy, iz) the segment a → b crosses from a's, b's excluded (the kernel's DDA, in Python)."""
+    import math
+
+    i = [int(math.floor(a[k] / res)) for k in range(3)]
+    e = [int(math.floor(b[k] / res)) for k in range(3)]
+    step, t, dt = [0] * 3, [math.inf] * 3, [math.inf] * 3
+    for k in range(3):
+        d = b[k] - a[k]
+        if d > 0:
+            step[k], t[k], dt[k] = 1, ((i[k] + 1) * res - a[k]) / d, res / d
+        elif d < 0:
+            step[k], t[k], dt[k] = -1, (i[k] * res - a[k]) / d, -res / d
+    out = []
+    for _ in range(sum(abs(e[k] - i[k]) for k in range(3))):
+        if i == e:
+            break
+        out.append(tuple(i))
+        k = (0 if t[0] < t[2] else 2) if t[0] < t[1] else (1 if t[1] < t[2] else 2)
+        i[k] += step[k]
+        t[k] += dt[k]
+    return out, tuple(e)
+
+
+def _reference_fuse(logodds, m, depth, pose):
+    """One image into ``logodds`` by the module docstring's rule, with sets: every used pixel's ray,
+    its return's voxel a hit, the voxels before it misses (its end too when it is no return), a hit
+    winning over a miss, each voxel once."""
+    from e2eplan.render.camera import optical_to_world
+
+    s = m._pix
+    rays = CAM.pixel_rays_optical()[s].reshape(-1, 3)
+    norm = np.linalg.norm(rays, axis=1)
+    d = CAM.sanitize_depth(depth)[s].reshape(-1).astype(np.float64)
+    rng = d * norm
+    hit = (d < CAM.far * (1.0 - 1e-6)) & (rng <= m.max_range)
+    rng = np.minimum(rng, m.max_range)
+    dirs = (rays / norm[:, None]) @ optical_to_world(pose[1]).T
+    cam = np.asarray(pose[0], dtype=np.float64)
+    shape = logodds.shape
+    inside = lambda c: all(0 <= c[k] < shape[k] for k in range(3))  # noqa: E731
+    hits, misses = set(), set()
+    for r in range(rays.shape[0]):
+        end = [cam[k] + dirs[r, k] * rng[r] for k in range(3)]
+        cells, e = _cells_crossed(cam, end, m.resolution)
+        misses.update(c for c in cells if inside(c))
+        if inside(e):
+            (hits if hit[r] else misses).add(e)
+    for c in hits:  # in float64, stored as float32 (as the kernel does)
+        logodds[c] = min(float(logodds[c]) + m.l_hit, m.l_max)
+    for c in misses - hits:
+        logodds[c] = max(float(logodds[c]) - m.l_miss, m.l_min)
+
+
+def _poses():
+    from e2eplan.frames import yaw_quaternion
+
+    return [POSE, (np.array([3.0, 2.5, 2.2]), yaw_quaternion(0.6)), (np.array([9.5, 6.0, 1.0]), yaw_quaternion(2.8))]
+
+
+def test_fusion_equals_the_plain_reference_image_by_image():
+    m = _map(res=0.25, stride=8)
+    ref = np.zeros_like(m.logodds)
+    nan = np.full(CAM.shape, np.nan, dtype=np.float32)
+    with make_renderer("open3d", WORLD, CAM) as r:
+        images = [(r.render(*pose), pose) for pose in _poses()] + [(nan, POSE)]
+    for depth, pose in images + images[:2]:
+        m.fuse(depth, *pose)
+        _reference_fuse(ref, m, depth, pose)
+        assert np.array_equal(m.logodds, ref)
+    assert (ref > 0).sum() > 10 and (ref < 0).sum() > 100  # it saw something and cleared more
+
+
+def test_a_scan_stamp_that_wraps_updates_like_fresh_marks():
+    from e2eplan.sim.planners.voxel_map import MAX_SCAN
+
+    a, b = _map(res=0.25, stride=8), _map(res=0.25, stride=8)
+    with make_renderer("open3d", WORLD, CAM) as r:
+        images = [(r.render(*pose), pose) for pose in _poses()]
+    # image 0 at the first scan and again at the first after the wrap (the same stamps), others between
+    for i in range(MAX_SCAN + 5):
+        depth, pose = images[0 if i % MAX_SCAN == 0 else 1 + i % 2]
+        a.fuse(depth, *pose)
+        b.mark[:] = 0  # b: no stamp of an earlier image can survive
+        b.fuse(depth, *pose)
+        assert np.array_equal(a.logodds, b.logodds), i
+    assert a.scan < MAX_SCAN and a.mark.dtype == np.uint8
+
+
+def test_fuse_refuses_an_image_of_another_shape():
+    m = _map()
+    with pytest.raises(ValueError, match="shape"):
+        m.fuse(np.ones((CAM.height, CAM.width + 1), np.float32), *POSE)

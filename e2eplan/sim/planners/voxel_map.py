@@ -41,85 +41,81 @@ def _axis_setup(a, b, origin, res, i):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _voxel_of(x, y, z, grid_origin, res):
-    """Index (ix, iy, iz) of the voxel holding the world point (x, y, z)."""
-    return (int(math.floor((x - grid_origin[0]) / res)), int(math.floor((y - grid_origin[1]) / res)),
-            int(math.floor((z - grid_origin[2]) / res)))
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _mark_free(ix, iy, iz, nx, ny, nz, mark, stamp_free, stamp_hit, touched, n_touched):
-    """Stamp voxel (ix, iy, iz) free unless outside the grid or already stamped in this scan; returns n_touched."""
-    if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
-        m = mark[ix, iy, iz]
-        if m != stamp_free and m != stamp_hit:
-            mark[ix, iy, iz] = stamp_free
-            touched[n_touched, 0] = ix
-            touched[n_touched, 1] = iy
-            touched[n_touched, 2] = iz
-            n_touched += 1
-    return n_touched
-
-
-@njit(cache=True, nogil=True)
-def _traverse(grid_origin, res, nx, ny, nz, ax, ay, az, bx, by, bz, mark, stamp_free, stamp_hit, touched, n_touched):
-    """Mark (free) the voxels the segment a → b crosses, the voxel of b excluded; returns n_touched."""
-    ix, iy, iz = _voxel_of(ax, ay, az, grid_origin, res)
-    ex, ey, ez = _voxel_of(bx, by, bz, grid_origin, res)
-    sx, tx, dx = _axis_setup(ax, bx, grid_origin[0], res, ix)
-    sy, ty, dy = _axis_setup(ay, by, grid_origin[1], res, iy)
-    sz, tz, dz = _axis_setup(az, bz, grid_origin[2], res, iz)
-    for _ in range(abs(ex - ix) + abs(ey - iy) + abs(ez - iz)):
-        if ix == ex and iy == ey and iz == ez:
-            break
-        n_touched = _mark_free(ix, iy, iz, nx, ny, nz, mark, stamp_free, stamp_hit, touched, n_touched)
-        if tx < ty:
-            if tx < tz:
-                ix += sx
-                tx += dx
-            else:
-                iz += sz
-                tz += dz
-        elif ty < tz:
-            iy += sy
-            ty += dy
-        else:
-            iz += sz
-            tz += dz
-    return n_touched
+def _voxel_of(x, y, z, ox, oy, oz, res):
+    """Index (ix, iy, iz) of the voxel holding the world point (x, y, z); (ox, oy, oz) the grid's origin."""
+    return int(math.floor((x - ox) / res)), int(math.floor((y - oy) / res)), int(math.floor((z - oz) / res))
 
 
 @njit(cache=True, nogil=True)
 def _fuse(logodds, mark, count, blocked, static, ball, cam, dirs, rng, hit_ok, grid_origin, res, scan,
           l_hit, l_miss, l_min, l_max, touched):
     """Fuse R rays: cam (3,), unit dirs (R, 3), range (R,) to the end point, hit_ok (R,) whether the
-    end is a return. Returns the number of voxels that flipped state."""
-    shape = np.array(logodds.shape, np.int64)
-    nx, ny, nz = shape[0], shape[1], shape[2]
-    stamp_free = 2 * scan
-    stamp_hit = 2 * scan + 1
+    end is a return. ``mark`` (uint8) holds this scan's stamps 2·scan (free) and 2·scan + 1 (hit),
+    1 ≤ scan ≤ :data:`MAX_SCAN`; ``touched`` (at least one row more than the voxels stamped, 3)
+    int64 is scratch. Returns the number of voxels that flipped state.
+
+    The walk is written out in this one loop, no compiled helper called per voxel stepped: such a
+    helper taking the arrays (even declared ``inline="always"``) cost ~25 ns a step, 8–10 ms of
+    the ~11 ms a default image took (323k steps); written out the whole update is ~3 ms on the
+    same loaded 2-core machine (``benchmarks/bench_classical.py``).
+    """
+    nx, ny, nz = logodds.shape
+    ox, oy, oz = grid_origin[0], grid_origin[1], grid_origin[2]
+    ax, ay, az = cam[0], cam[1], cam[2]
+    stamp_free = np.uint8(2 * scan)
+    stamp_hit = np.uint8(2 * scan + 1)
     n = 0
-    end = np.empty(3)
     for r in range(dirs.shape[0]):  # hits first, so that a hit wins over a miss in the same image
         if not hit_ok[r]:
             continue
-        for k in range(3):
-            end[k] = cam[k] + dirs[r, k] * rng[r]
-        ix, iy, iz = _voxel_of(end[0], end[1], end[2], grid_origin, res)
+        ix, iy, iz = _voxel_of(ax + dirs[r, 0] * rng[r], ay + dirs[r, 1] * rng[r], az + dirs[r, 2] * rng[r],
+                               ox, oy, oz, res)
         if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz and mark[ix, iy, iz] != stamp_hit:
             mark[ix, iy, iz] = stamp_hit
             touched[n, 0] = ix
             touched[n, 1] = iy
             touched[n, 2] = iz
             n += 1
+    cx, cy, cz = _voxel_of(ax, ay, az, ox, oy, oz, res)
     for r in range(dirs.shape[0]):
-        for k in range(3):
-            end[k] = cam[k] + dirs[r, k] * rng[r]
-        n = _traverse(grid_origin, res, nx, ny, nz, cam[0], cam[1], cam[2], end[0], end[1], end[2], mark,
-                      stamp_free, stamp_hit, touched, n)
-        if not hit_ok[r]:  # clear the end voxel too
-            ix, iy, iz = _voxel_of(end[0], end[1], end[2], grid_origin, res)
-            n = _mark_free(ix, iy, iz, nx, ny, nz, mark, stamp_free, stamp_hit, touched, n)
+        # the voxels the segment camera → end crosses (3D DDA), the end's excluded
+        bx, by, bz = ax + dirs[r, 0] * rng[r], ay + dirs[r, 1] * rng[r], az + dirs[r, 2] * rng[r]
+        ex, ey, ez = _voxel_of(bx, by, bz, ox, oy, oz, res)
+        ix, iy, iz = cx, cy, cz
+        sx, tx, dx = _axis_setup(ax, bx, ox, res, ix)
+        sy, ty, dy = _axis_setup(ay, by, oy, res, iy)
+        sz, tz, dz = _axis_setup(az, bz, oz, res, iz)
+        for _ in range(abs(ex - ix) + abs(ey - iy) + abs(ez - iz)):
+            if ix == ex and iy == ey and iz == ez:
+                break
+            if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:  # stamp free unless stamped in this scan
+                m = mark[ix, iy, iz]
+                mark[ix, iy, iz] = m if m == stamp_hit else stamp_free
+                touched[n, 0] = ix  # kept only when new (branch-free: ~10 % faster than a branch)
+                touched[n, 1] = iy
+                touched[n, 2] = iz
+                n += (m != stamp_free) & (m != stamp_hit)
+            if tx < ty:
+                if tx < tz:
+                    ix += sx
+                    tx += dx
+                else:
+                    iz += sz
+                    tz += dz
+            elif ty < tz:
+                iy += sy
+                ty += dy
+            else:
+                iz += sz
+                tz += dz
+        if not hit_ok[r] and 0 <= ex < nx and 0 <= ey < ny and 0 <= ez < nz:  # no return: its end voxel too
+            m = mark[ex, ey, ez]
+            if m != stamp_free and m != stamp_hit:
+                mark[ex, ey, ez] = stamp_free
+                touched[n, 0] = ex
+                touched[n, 1] = ey
+                touched[n, 2] = ez
+                n += 1
     flips = 0
     for t in range(n):
         ix, iy, iz = touched[t, 0], touched[t, 1], touched[t, 2]
@@ -181,6 +177,11 @@ def _min_clearance_sq(logodds, points, grid_origin, res, radius):
     return best
 
 
+MAX_SCAN = 127
+"""Largest scan stamp: ``mark`` is uint8 (stamps 2·scan and 2·scan + 1 ≤ 255); after it the marks are
+zeroed and the count starts again at 1 (once per 127 images)."""
+
+
 def ball_offsets(radius_cells: float) -> np.ndarray:
     """(K, 3) int64 integer offsets d with ‖d‖ < radius_cells (the inflation ball, in cells)."""
     r = int(math.ceil(radius_cells))
@@ -218,7 +219,7 @@ class VoxelMap:
         self.blocked = static.copy()
         self.logodds = np.zeros(shape, dtype=np.float32)
         self.count = np.zeros(shape, dtype=np.int32)
-        self.mark = np.zeros(shape, dtype=np.int32)
+        self.mark = np.zeros(shape, dtype=np.uint8)
         self.ball = ball_offsets(self.inflation / self.resolution)
         self.scan = 0
         stride = int(pixel_stride)
@@ -226,6 +227,7 @@ class VoxelMap:
         self._pix = (slice(stride // 2, None, stride), slice(stride // 2, None, stride))
         self._rays_optical = rays.reshape(-1, 3)
         self._ray_norm = np.linalg.norm(self._rays_optical, axis=1)  # range = depth · norm
+        self._unit_optical = self._rays_optical / self._ray_norm[:, None]
         cells_per_ray = int(math.ceil(3 * self.max_range / resolution)) + 4
         self._touched = np.empty((self._rays_optical.shape[0] * cells_per_ray + 16, 3), dtype=np.int64)
 
@@ -242,12 +244,18 @@ class VoxelMap:
     def fuse(self, depth: np.ndarray, position_world: np.ndarray, quaternion_xyzw: np.ndarray) -> int:
         """Fuse one depth image (H, W) m taken at the body pose; NaN/inf/≤0 pixels are no return.
         Returns the number of voxels that changed state."""
-        d = self.camera.sanitize_depth(depth)[self._pix].reshape(-1).astype(np.float64)
+        depth = np.asarray(depth)
+        if depth.shape != self.camera.shape:
+            raise ValueError(f"depth image of shape {depth.shape}, the camera's is {self.camera.shape}")
+        d = self.camera.sanitize_depth(depth[self._pix]).reshape(-1).astype(np.float64)  # per pixel: the used ones
         rng = d * self._ray_norm
         hit = (d < self.camera.far * (1.0 - 1e-6)) & (rng <= self.max_range)
         rng = np.minimum(rng, self.max_range)
-        dirs = (self._rays_optical / self._ray_norm[:, None]) @ optical_to_world(quaternion_xyzw).T
+        dirs = self._unit_optical @ optical_to_world(quaternion_xyzw).T
         self.scan += 1
+        if self.scan > MAX_SCAN:
+            self.mark.fill(0)
+            self.scan = 1
         return int(_fuse(self.logodds, self.mark, self.count, self.blocked, self.static, self.ball,
                          np.asarray(position_world, dtype=np.float64), np.ascontiguousarray(dirs), rng, hit,
                          self.origin, self.resolution, self.scan, self.l_hit, self.l_miss, self.l_min, self.l_max,
