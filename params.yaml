@@ -139,9 +139,11 @@ train:
     size: 1.0
     joint_primitive: 1.0
     energy: 0.05
+    candidate_safety: 5.0
   unseen: keep
   fov_margin_deg: 0.0
   min_primitive_count: 5
+  safety_candidates: 3
   weight_decay: 0.0001
   grad_clip: 10.0
   seed: 0
@@ -158,6 +160,9 @@ sim:
   time_limit: 60.0
   stall_time: 6.0
   goal_tolerance: 0.5
+  look_around_deg: 40.0
+  look_after: 1.0
+  look_hold: 0.7
   brake_acc: 4.0
   brake_path_tol: 0.05
   seed: 0

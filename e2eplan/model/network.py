@@ -48,14 +48,25 @@ class PlannerNet(nn.Module):
         """latent (B, L), primitive (B,) int → cube centres (B, Nλ, 3), half sides (B, Nλ)."""
         return self.corridor_head(latent, self.primitives[primitive])
 
-    def forward(self, depth_m, velocity, acceleration, goal, primitive: torch.Tensor | None = None):
-        """→ logits (B, K), centres (B, Nλ, 3), half (B, Nλ) of ``primitive`` (default the arg-max)."""
+    def forward(self, depth_m, velocity, acceleration, goal, primitive: torch.Tensor | None = None, candidates: int = 0):
+        """→ logits (B, K), centres (B, Nλ, 3), half (B, Nλ) of ``primitive`` (default the arg-max).
+
+        With ``candidates`` = k > 0 also the corridors the planner would optimise at inference, in
+        the same forward (so DDP sees one call): → (logits, centres, half, top (B, k) the k most
+        likely allowed primitives (no gradient through the choice), top centres (B, k, Nλ, 3), top
+        half (B, k, Nλ))."""
         latent = self.encode(depth_m, velocity, acceleration, goal)
         logits = self.logits(latent)
         if primitive is None:
             primitive = logits.argmax(-1)
         centers, half = self.corridor(latent, primitive)
-        return logits, centers, half
+        if not candidates:
+            return logits, centers, half
+        k = min(int(candidates), int(self.primitive_mask.sum()))
+        top = logits.detach().topk(k, dim=-1).indices
+        B = latent.shape[0]
+        tc, th = self.corridor(latent.repeat_interleave(k, 0), top.reshape(-1))
+        return logits, centers, half, top, tc.view(B, k, -1, 3), th.view(B, k, -1)
 
     def top_k(self, depth_m, velocity, acceleration, goal, k: int):
         """The k most likely primitives' corridors: → primitive (B, k), centres (B, k, Nλ, 3), half (B, k, Nλ)."""

@@ -17,7 +17,10 @@ Order of one ``plan`` call, each step timed into ``latency_ms``:
 4. *gate* (when the planner has a :class:`~e2eplan.model.gate.DepthGate`): every candidate checked
    against the depth image it was planned from (map-free: inflated samples in front of the
    measured depth; unknown near the camera is unsafe);
-5. *selection*: the lowest-cost candidate that converged, is feasible and passed the gate. When
+5. *selection*: the arrival corridor when it converged, is feasible and passed the gate (the cost
+   J = energy + ρΣT does not ask a candidate to reach the goal, and a library corridor that passes
+   the goal by is often cheaper than stopping on it: in val-world flights the vehicle then circled
+   the goal for a minute); else the lowest-cost candidate that converged, is feasible and passed the gate. When
    none did and ``fallback_k`` > 0, the network's next ``fallback_k`` primitives (its corridor head
    ran on them in step 2, one batch) are optimised and gated in one more batch first: the network's
    own ranking, further down, instead of braking while a usable corridor is ranked 6th.
@@ -270,7 +273,10 @@ class LearnedPlanner:
         ms[1] += image_ms
         coeffs, T, cost, energy, usable, finite, safe, safe_until = sol
         cand_cost = np.where(usable & safe, cost, np.inf)
-        if (usable & safe).any():
+        arrival = np.flatnonzero((prim == ARRIVAL) & usable & safe)
+        if arrival.size:  # the one candidate that ends on the goal, verified: it wins over cheaper corridors that pass it by
+            j, reason = int(arrival[0]), ""
+        elif (usable & safe).any():
             j, reason = int(np.argmin(cand_cost)), ""
         elif usable.any():
             j, reason = int(np.argmin(np.where(usable, cost, np.inf))), "gate"

@@ -169,6 +169,14 @@ class SimConfig:
     """An episode also ends (unreached) after this many simulated seconds without a successful plan."""
     goal_tolerance: float = param(0.5, gt=0.0, le=100.0)
     """The goal is reached when the body's centre comes within this distance (m)."""
+    look_around_deg: float = param(40.0, ge=0.0, le=180.0)
+    """Look around when stuck: once no plan has been ok for ``look_after`` s, the heading a slow vehicle
+    turns to (and plans in) is the goal's direction turned by +1, −1, +2, −2, … times this angle in turn,
+    each held ``look_hold`` s, so the camera shows the planner other ways round what blocks it (0: off)."""
+    look_after: float = param(1.0, gt=0.0, le=3600.0)
+    """Seconds without an ok plan before looking around."""
+    look_hold: float = param(0.7, gt=0.0, le=3600.0)
+    """Seconds each look-around heading is held."""
     brake_acc: float = param(4.0, gt=0.0, le=100.0)
     """Deceleration (m/s²) that sizes the brake flown when a replan fails and the current trajectory
     is not verified safe to its end: a minimum-jerk stop along its path, harder (up to

@@ -37,7 +37,9 @@ succeeded for ``stall_time`` (**stalled**) or ``time_limit`` passes (**timeout**
   within ``brake_path_tol`` of the path), or the straight stop when the verified part is too short
   (brake 'straight'). An unverified old plan is never flown. Replanning goes on while braking and
   stopped; slow references turn the commanded yaw (and so the camera) towards the goal
-  (:mod:`e2eplan.sim.tracker`).
+  (:mod:`e2eplan.sim.tracker`), and once no plan has been ok for ``sim.look_after`` s, by turns
+  ±``sim.look_around_deg``, ±2× … away from it (:func:`look_direction`): what blocks the view ahead
+  may be passed on another side the camera has not seen. The calls plan in that heading too.
 - The controller runs at ``control_rate`` on the newest reference: position … jerk of the tracked
   trajectory at the current time (held at its end); the yaw command is :class:`~e2eplan.sim.tracker.Tracker`'s.
 - Recorded per call (``Rollout.plan_*``): the tick, the simulated and the wall-clock latency, the
@@ -128,13 +130,29 @@ def resolve_latency(sim: SimConfig, latency: str | Latency | None = None, latenc
     return mode, ms
 
 
+def look_direction(to_goal: np.ndarray, stuck_s: float, sim) -> np.ndarray:
+    """The heading fallback (3,) of a slow vehicle: ``to_goal`` (goal − position, world), turned about
+    z by k·``sim.look_around_deg`` once no plan has been ok for ``stuck_s`` ≥ ``sim.look_after`` s,
+    k = +1, −1, +2, −2, … each held ``sim.look_hold`` s (cycling through ±180°)."""
+    d = np.asarray(to_goal, dtype=np.float64)
+    step = math.radians(float(sim.look_around_deg))
+    if step <= 0.0 or stuck_s < sim.look_after:
+        return d
+    n_max = max(int(math.pi // step), 1)
+    i = int((stuck_s - sim.look_after) // sim.look_hold) % (2 * n_max)
+    angle = (i // 2 + 1) * step * (1.0 if i % 2 == 0 else -1.0)
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([c * d[0] - s * d[1], s * d[0] + c * d[1], d[2]])
+
+
 def predicted_state(traj: Trajectory, t_state: float, goal: np.ndarray, camera_position: np.ndarray,
-                    camera_quaternion: np.ndarray) -> VehicleState:
+                    camera_quaternion: np.ndarray, direction: np.ndarray | None = None) -> VehicleState:
     """The state ``traj`` (the current reference) predicts at ``t_state``, with the pose the depth
     image was taken at: position, velocity, acceleration of the reference; the planning frame's yaw
-    heading_of(velocity, goal − position); the flatness attitude of that acceleration and yaw."""
+    heading_of(velocity, direction) (default direction goal − position); the flatness attitude of
+    that acceleration and yaw."""
     p, v, a = traj.derivatives(t_state, 3)
-    yaw = heading_of(v, np.asarray(goal, dtype=np.float64) - p)
+    yaw = heading_of(v, np.asarray(goal, dtype=np.float64) - p if direction is None else direction)
     return VehicleState(time=float(t_state), position=p, velocity=v, acceleration=a, quaternion=flatness_quaternion(a, yaw),
                         yaw=yaw, camera_position=np.array(camera_position, dtype=np.float64),
                         camera_quaternion=np.array(camera_quaternion, dtype=np.float64))
@@ -314,7 +332,9 @@ def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, wor
                 wall["render"] += time.perf_counter() - t1
                 t0 += time.perf_counter() - t1
                 if k % n_plan == 0 and pending is None:
-                    vstate = predicted_state(traj, t + n_pred * dt, goal, p, state.quaternion)
+                    t_pred = t + n_pred * dt
+                    look = look_direction(goal - traj.at(t_pred), t - last_ok, sim)
+                    vstate = predicted_state(traj, t_pred, goal, p, state.quaternion, look)
                     t1 = time.perf_counter()
                     out = planner.plan(depth, vstate, goal)
                     call_s = time.perf_counter() - t1
@@ -331,7 +351,7 @@ def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, wor
                 else:
                     planner.observe(depth, VehicleState(time=t, position=p, velocity=state.velocity,
                                                         acceleration=traj.at(t, 2), quaternion=state.quaternion,
-                                                        yaw=heading_of(state.velocity, goal - p)))
+                                                        yaw=heading_of(state.velocity, look_direction(goal - p, t - last_ok, sim))))
             wall["plan"] += time.perf_counter() - t0
             if k % n_plan == 0 and t - last_ok >= sim.stall_time:
                 end_reason = "stalled"
@@ -339,7 +359,7 @@ def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, wor
             # ---- control
             if k % n_ctrl == 0:
                 t0 = time.perf_counter()
-                rotors, _ = tracker(t, state, traj, goal - p)
+                rotors, _ = tracker(t, state, traj, look_direction(goal - p, t - last_ok, sim))
                 wall["control"] += time.perf_counter() - t0
             t0 = time.perf_counter()
             quad.step(rotors, state)

@@ -57,6 +57,8 @@ class LossWeights:
     """Cross-entropy in joint mode (keeps the shared encoder's classifier; 0 drops it as the paper's joint loss does)."""
     energy: float = param(0.05, ge=0.0)
     """Weight of the optimised trajectory's energy + ρΣT (joint)."""
+    candidate_safety: float = param(5.0, ge=0.0)
+    """Safety loss on the corridors of the network's ``safety_candidates`` most likely primitives (both modes; averaged over them)."""
 
 
 @dataclass
@@ -77,6 +79,9 @@ class TrainConfig:
     """A primitive is seen when its end lies within hfov/2 + this margin of the camera axis (horizontally)."""
     min_primitive_count: int = param(5, ge=0)
     """With unseen='drop', primitives with fewer train trajectories than this are dropped too."""
+    safety_candidates: int = param(3, ge=0, le=100)
+    """k: the safety loss also on the corridors of the network's k most likely primitives, the ones the planner
+    optimises at inference (teacher forcing alone trains the corridor head on the label primitive's); 0: off."""
     weight_decay: float = param(1e-4, ge=0.0)
     """AdamW weight decay."""
     grad_clip: float = param(10.0, gt=0.0)

@@ -110,21 +110,40 @@ class Objective:
         self.mode, self.w, self.r, self.rho = mode, cfg.weights, float(drone_radius), float(rho)
         self.h_min, self.h_max = half_bounds if half_bounds is not None else (cfg.network.h_min, cfg.network.h_max)
         self.layer = layer
+        self.candidates = int(cfg.safety_candidates)
         if mode is Mode.JOINT and layer is None:
             raise ValueError("joint mode needs the optimisation layer")
+
+    def candidate_safety(self, centers: torch.Tensor, half: torch.Tensor, batch: dict) -> torch.Tensor:
+        """Safety loss (B,) averaged over the corridors of the k most likely primitives: centres
+        (B, k, Nλ, 3), half (B, k, Nλ) planning frame. The planner optimises (and may fly) any of
+        them, but teacher forcing trains the corridor head on the label primitive's only; this
+        term makes every corridor the planner will see keep clear of the obstacles."""
+        B, k = half.shape[:2]
+        z = batch["z_start"].to(centers.dtype)[:, None, None, None]
+        local = torch.cat([centers[..., :2], centers[..., 2:] + z], -1).reshape(B * k, -1, 3)
+        obstacles = tuple(t.repeat_interleave(k, 0) for t in batch["obstacles"])
+        return losses.safety_loss(local, half.reshape(B * k, -1), obstacles, self.r).view(B, k).mean(-1)
 
     def __call__(self, model, batch: dict) -> LossParts:
         """model: the (possibly DDP-wrapped) PlannerNet; the corridor of the label primitive (teacher forcing)."""
         label = batch["label_primitive"]
-        logits, centers, half = model(batch["depth"], batch["velocity"], batch["acceleration"], batch["goal"], primitive=label)
+        out = model(batch["depth"], batch["velocity"], batch["acceleration"], batch["goal"], primitive=label,
+                    candidates=self.candidates)
+        logits, centers, half = out[:3]
         ce = losses.primitive_loss(logits, label)
         safety = losses.safety_loss(to_local(centers, batch), half, batch["obstacles"], self.r)
         B = label.shape[0]
         sums = {"ce": float(ce.detach().sum()), "safety": float(safety.detach().sum()), "samples": float(B)}
+        candidate_term = torch.zeros_like(safety)
+        if self.candidates:
+            cand = self.candidate_safety(out[4], out[5], batch)
+            sums["candidate_safety"] = float(cand.detach().sum())
+            candidate_term = self.w.candidate_safety * cand
         if self.mode is Mode.IMITATION:
             center = losses.center_loss(centers, batch["label_points"])
             size = losses.size_loss(half, self.h_min, self.h_max)
-            per = self.w.primitive * ce + self.w.center * center + self.w.safety * safety + self.w.size * size
+            per = self.w.primitive * ce + self.w.center * center + self.w.safety * safety + self.w.size * size + candidate_term
             sums.update(center=float(center.detach().sum()), size=float(size.detach().sum()))
         else:
             from e2eplan.opt.layer import trajectory_energy
@@ -135,7 +154,7 @@ class Objective:
             tail = torch.stack([centers[:, -1], zeros, zeros], 1)
             energy = trajectory_energy(head.double(), tail.double(), q.double(), T.double())
             traj = losses.trajectory_loss(energy, T.double(), self.rho, info.converged).to(centers.dtype)
-            per = self.w.joint_primitive * ce + self.w.energy * traj + self.w.safety * safety
+            per = self.w.joint_primitive * ce + self.w.energy * traj + self.w.safety * safety + candidate_term
             conv = info.converged
             sums.update(objective=float(traj.detach().sum()), energy=float(torch.where(conv, energy, torch.zeros_like(energy)).detach().sum()),
                         converged=float(conv.sum()))

@@ -140,6 +140,21 @@ def test_a_goal_within_the_horizon_gets_an_arrival_corridor_that_ends_at_rest_on
     assert ARRIVAL not in LearnedPlanner(make_net(), top_k=3, arrival=False).plan(depth, np.zeros(3), np.zeros(3), goal).candidates
 
 
+def test_a_verified_arrival_corridor_wins_over_cheaper_corridors_that_pass_the_goal_by():
+    """The cost J does not ask a candidate to reach the goal: a goal 2 m ahead at 4 m/s makes
+    stopping on it dearer than the network's 8 m corridors, and the arrival still flies."""
+    from e2eplan.model.planner import ARRIVAL
+
+    depth = np.full((ARCH.height, ARCH.width), 20.0, np.float32)
+    goal = np.array([2.0, 0.0, 0.0])
+    out = LearnedPlanner(make_net(), top_k=3).plan(depth, np.array([4.0, 0, 0]), np.zeros(3), goal)
+    j = out.candidates.tolist().index(ARRIVAL)
+    others = np.delete(out.candidate_cost, j)
+    assert np.isfinite(out.candidate_cost[j]) and np.isfinite(others).any()
+    assert out.candidate_cost[j] > np.nanmin(others)  # the arrival is not the cheapest ...
+    assert out.ok and out.primitive == ARRIVAL  # ... and it wins
+
+
 def test_spline_baseline_passes_through_the_piece_end_centres():
     planner = LearnedPlanner(make_net(), top_k=3, optimize=False)
     out = planner.plan(np.full((ARCH.height, ARCH.width), 5.0, np.float32), np.array([2.0, 0.0, 0.0]), np.zeros(3), np.array([8.0, 0, 0]))

@@ -4,6 +4,8 @@ the episode ends cleanly, NaN depth never reaches a planner, reruns are identica
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -98,7 +100,7 @@ class Failing(PlannerBase):
 
 
 def test_failing_planner_brakes_along_its_path_inside_the_verified_part_then_faces_the_goal():
-    p = params("sim.stall_time=4.5", "sim.camera.dropout=0.3")
+    p = params("sim.stall_time=4.5", "sim.camera.dropout=0.3", "sim.look_around_deg=0")  # looking around: its own test
     s = fly_settings(p)
     pl = Failing(first_ok=True)
     r = fly(easy_world(), pl, 0, s)
@@ -206,3 +208,64 @@ def test_planner_base_trajectory_safe_follows_safe_until():
     assert not Half().trajectory_safe(tr, 1.0)
     assert PlannerBase().trajectory_safe(tr, 1.0) and PlannerBase().safe_until(tr, 1.5) == tr.t_end
     assert not PlannerBase().trajectory_safe(tr, 3.0) and PlannerBase().safe_until(tr, 3.5) == 3.5
+
+
+def test_look_direction_turns_by_turns_once_stuck_and_keeps_the_goal_otherwise():
+    import math
+
+    from e2eplan.config import load_params
+    from e2eplan.sim.loop import look_direction
+
+    sim = load_params(preset="tiny").sim
+    to_goal = np.array([3.0, 4.0, -1.0])
+    np.testing.assert_array_equal(look_direction(to_goal, 0.5 * sim.look_after, sim), to_goal)
+    step = math.radians(sim.look_around_deg)
+    base = math.atan2(4.0, 3.0)
+    turns = []
+    for i in range(6):
+        d = look_direction(to_goal, sim.look_after + (i + 0.5) * sim.look_hold, sim)
+        assert d[2] == to_goal[2] and np.hypot(d[0], d[1]) == pytest.approx(5.0)
+        turns.append(round(math.degrees(math.remainder(math.atan2(d[1], d[0]) - base, 2 * math.pi)) / sim.look_around_deg, 6))
+    assert turns == [1.0, -1.0, 2.0, -2.0, 3.0, -3.0]
+    off = dataclasses.replace(sim, look_around_deg=0.0)
+    np.testing.assert_array_equal(look_direction(to_goal, 100.0, off), to_goal)
+    assert step > 0
+
+
+class BlockedAhead(PlannerBase):
+    """Fails while its planning frame faces the goal (within ``cone_deg``), as a planner does whose
+    view ahead is blocked; facing elsewhere it plans a short stop 0.2 m ahead in that frame."""
+
+    name = "blocked"
+    parts = ("work",)
+
+    def __init__(self, cone_deg: float = 30.0) -> None:
+        self.cone = np.radians(cone_deg)
+        self.ok_yaws: list[float] = []
+
+    def reset(self, world_size):
+        self.calls = 0
+
+    def plan(self, depth, state, goal):
+        d = goal - state.position
+        off = wrap_angle(state.yaw - np.arctan2(d[1], d[0]))
+        if abs(off) < self.cone:
+            return PlanOutcome(None, False, "no_path", latency_ms={"work": 0.1, "total": 0.1})
+        self.ok_yaws.append(float(off))
+        tail = np.zeros((3, 3))
+        tail[0] = state.position + 0.2 * np.array([np.cos(state.yaw), np.sin(state.yaw), 0.0])
+        c = minco.coefficients(state.head, tail, np.zeros((0, 3)), np.array([1.0]))
+        return PlanOutcome(Trajectory(c, np.array([1.0]), state.time), True, None, objective=1.0,
+                           latency_ms={"work": 0.1, "total": 0.1})
+
+
+def test_a_vehicle_stuck_facing_the_goal_looks_around_and_plans_again():
+    on = BlockedAhead()
+    r = fly(easy_world(), on, 0, fly_settings(params("sim.stall_time=3.0", "sim.time_limit=4.0")))
+    s = fly_settings(params()).sim
+    first_ok = r.plan_time[np.flatnonzero(r.plan_ok)[0]]
+    assert s.look_after <= first_ok <= s.look_after + s.look_hold  # the first turn, +look_around_deg
+    assert np.degrees(on.ok_yaws[0]) == pytest.approx(s.look_around_deg, abs=1.0)
+    off = BlockedAhead()
+    r0 = fly(easy_world(), off, 0, fly_settings(params("sim.stall_time=3.0", "sim.time_limit=4.0", "sim.look_around_deg=0")))
+    assert r0.end_reason == "stalled" and not r0.plan_ok.any() and not off.ok_yaws

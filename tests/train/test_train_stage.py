@@ -147,3 +147,35 @@ def test_inspect_shows_the_history_and_draws_it(tmp_path, capsys, imitation_mode
     assert info["valid"] and info["schema"] == "e2eplan/model"
     assert [h["epoch"] for h in info["summary"]["history"]] == [0, 1]
     assert (tmp_path / "history.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_candidate_safety_trains_the_corridors_the_planner_will_optimise(tiny_data):
+    """safety_candidates = k: the forward's top-k corridors are PlannerNet.top_k's, the term is the
+    mean of the per-corridor safety losses, and its gradient reaches the corridor head even when only
+    non-label corridors are unsafe (teacher forcing alone never trains them)."""
+    from e2eplan.model import losses
+    from e2eplan.train.loop import to_local
+
+    p = train_params("train.safety_candidates=3", "train.weights.candidate_safety=2.0")
+    net, train, _ = _sets(tiny_data, p)
+    batch = train.batch(np.arange(8))
+    args = (batch["depth"], batch["velocity"], batch["acceleration"], batch["goal"])
+    out = net(*args, primitive=batch["label_primitive"], candidates=3)
+    idx, tc, th = net.top_k(*args, 3)
+    assert torch.equal(out[3], idx) and torch.allclose(out[4], tc) and torch.allclose(out[5], th)
+    objective = Objective(Mode.IMITATION, p.train, 0.25, 10.0)
+    cand = objective.candidate_safety(out[4], out[5], batch)
+    ref = torch.stack([losses.safety_loss(to_local(out[4][:, j], batch), out[5][:, j], batch["obstacles"], 0.25) for j in range(3)], 1).mean(1)
+    torch.testing.assert_close(cand, ref)
+    parts = objective(net, batch)
+    assert parts.sums["candidate_safety"] == pytest.approx(float(cand.sum()), rel=1e-5)
+    off = Objective(Mode.IMITATION, train_params("train.safety_candidates=0").train, 0.25, 10.0)(net, batch)
+    assert float(parts.total) == pytest.approx(float(off.total) + 2.0 * float(cand.mean()), rel=1e-5)
+    # push every candidate cube into the ground: the term, alone, moves the corridor head
+    net.zero_grad()
+    low = dict(batch, z_start=torch.full_like(batch["z_start"], -5.0))
+    p0 = train_params("train.safety_candidates=3", "train.weights.safety=0", "train.weights.primitive=0",
+                      "train.weights.center=0", "train.weights.size=0")
+    Objective(Mode.IMITATION, p0.train, 0.25, 10.0)(net, low).total.backward()
+    g = net.corridor_head.mlp[-1].weight.grad
+    assert g is not None and float(g.abs().sum()) > 0
