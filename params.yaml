@@ -46,7 +46,7 @@ record_experts:
   seed: 0
   episodes_per_world: 16
   resolution: 0.2
-  grid_margin: 0.05
+  grid_margin: 0.5
   search_margin: 3.0
   box_max_half: 2.0
   goal_push_radius: 2.5
@@ -143,7 +143,7 @@ train:
   unseen: keep
   fov_margin_deg: 0.0
   min_primitive_count: 5
-  safety_candidates: 3
+  safety_candidates: 5
   weight_decay: 0.0001
   grad_clip: 10.0
   seed: 0

@@ -1,13 +1,18 @@
 # default: the README's run (dvc repro): every stage together, aimed at <= 40 minutes on 2 cores.
 # data: 16 worlds = 10 train, 2 val, 4 test (the bench needs >= 4 test worlds); 16 expert episodes
 # a world, and on the train worlds one perturbed start per recorded state (record_experts
-# defaults): 7,994 samples, 6,099 train (2,962 perturbed); one DAgger round (aggregate defaults:
+# defaults): 8,440 samples, 6,307 train (3,043 perturbed; 7,994 / 6,099 / 2,962 with grid_margin 0.05); one DAgger round (aggregate defaults:
 # 4 episodes a train world, ~1,100 states). Measured with --workers 2 on a quiet 2-core machine:
 # gen-worlds 2 s, record-experts 18 s, build-primitives 4 s, render-dataset 36 s, aggregate 45 s.
 gen_worlds:
   count: 16
   seed: 0
   test_fraction: 0.25
+# the expert keeps 0.3 m more clearance than the code default (grid_margin 0.05): with the label points as
+# centres, cubes of the network's smallest half side (0.5 m) are then all safe on 87.8 % of val samples
+# instead of 47.7 % (251 of 256 expert episodes still reach their goal, 255 before)
+record_experts:
+  grid_margin: 0.5
 build_primitives:
   k: 100
   n_init: 4
@@ -15,6 +20,7 @@ build_primitives:
 # imitation 15 epochs over all train samples (~6,100, then ~7,200; ~480-730 samples/s), joint 4 epochs of
 # 2,048 samples (~75 samples/s, the layer's forward 70 % of a step); cut from 30 / all to fit the budget.
 train:
+  safety_candidates: 5  # the safety loss on the corridors of the top-5 primitives too (= bench.top_k)
   imitation:
     epochs: 15
     batch: 64

@@ -7,9 +7,11 @@ build_primitives:
   n_init: 10
 record_experts:
   episodes_per_world: 24
+  grid_margin: 0.5  # as the default preset: labels a 0.5 m cube can follow safely
 aggregate:
   episodes_per_world: 4
 train:
+  safety_candidates: 5
   imitation:
     epochs: 60
   joint:
