@@ -27,12 +27,13 @@ from numba import njit, prange
 from e2eplan.opt.constants import NORM_EPS, NOT_FINITE
 from e2eplan.opt.dense import dense_violation
 from e2eplan.opt.lbfgs import finite, make_lbfgs
-from e2eplan.opt.newton import make_newton
-from e2eplan.opt.penalties import (cube_axis_s, norm_limit_s, prev_cube, sample_role, thrust_s,
-                                   tilt_s)
+from e2eplan.opt.newton import cholesky_solve, make_newton, shifted_cholesky
+from e2eplan.opt.penalties import (cube_axis_dd_s, cube_axis_s, cube_axis_sides_s,
+                                   norm_limit_hvp_s, norm_limit_s, prev_cube, sample_role,
+                                   thrust_hvp_s, thrust_s, tilt_hvp_s, tilt_s)
 from e2eplan.traj import banded, minco, timemap
 from e2eplan.traj._jit import jitable
-from e2eplan.traj.poly import add_basis_row, derivs_at
+from e2eplan.traj.poly import NCOEF, add_basis_row, derivs_at
 
 
 class KernelParams(NamedTuple):
@@ -101,10 +102,13 @@ def _within_limits(st, prm) -> bool:
 
 
 @jitable
-def penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, wv, wa) -> float:
+def penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, wv, wa,
+                     gcen=None, ghalf=None) -> float:
     """Σ penalties over the K = limit_samples samples per piece (t = (j/K)·T_i): the cube of
     each constraint point, the between-points term, the four limits; adds ∂/∂c to gc (6N, 3)
-    and the explicit ∂/∂T to gT (N,). Work: st (4, 3), wp, wv, wa (3,)."""
+    and the explicit ∂/∂T to gT (N,). Work: st (4, 3), wp, wv, wa (3,). With arrays gcen,
+    ghalf (M, 3) (None in the solver's calls: numba compiles that branch away) it also adds
+    the partials in the cube centres and half extents to them."""
     lam = prm.lam
     ks = prm.limit_samples
     head_in = True
@@ -147,6 +151,12 @@ def penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, w
                     wp[0] += w * gx
                     wp[1] += w * gy
                     wp[2] += w * gz
+                    if gcen is not None:
+                        for d in range(3):
+                            _, hi, lo = cube_axis_sides_s(st[0, d], centers[kk, d], half[kk, d] - m,
+                                                          prm.mu_cube)
+                            gcen[kk, d] += w * (lo - hi)
+                            ghalf[kk, d] -= w * (hi + lo)
             if not _within_limits(st, prm):
                 pv, vx, vy, vz = norm_limit_s(st[1, 0], st[1, 1], st[1, 2], prm.pen_v_max,
                                               prm.mu_dyn)
@@ -180,7 +190,16 @@ def penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, w
 def cost_grad(x, data, grad):
     """x (n,) → (J, energy); writes ∇J to grad (n,). GCOPTER's chain: durations → MINCO →
     energy partials → penalty partials → adjoint → ∇τ. ``data`` = (N, head, tail (3, 3),
-    centers, half (M, 3), prm, work) with work = :func:`work_arrays` of N."""
+    centers, half (M, 3), prm, work) with work = :func:`work_arrays` of N. Afterwards
+    work[1] holds the coefficients c (6N, 3), work[2] the adjoint ν = A⁻ᵀ ∂J/∂c (rows 0–2:
+    ∂J/∂head, rows 6N−3…: ∂J/∂tail) and work[3] the durations T (N,)."""
+    return _cost_grad(x, data, grad, None, None)
+
+
+@jitable
+def _cost_grad(x, data, grad, gcen, ghalf):
+    """:func:`cost_grad`, and with arrays gcen, ghalf (M, 3) (zeroed by the caller) the
+    partials of J in the cube centres and half extents added to them (None: compiled away)."""
     n_pieces, head, tail, centers, half, prm, work = data
     ab, c, gc, T, gT, gq, st, wp, wv, wa, lu_count, lu_index = work
     nq = 3 * (n_pieces - 1)
@@ -202,7 +221,8 @@ def cost_grad(x, data, grad):
         cost += prm.rho * T[i]
         gT[i] += prm.rho
     # penalty partials
-    cost += penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, wv, wa)
+    cost += penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, wv, wa,
+                             gcen, ghalf)
     # adjoint: gc ← A⁻ᵀ ∂J/∂c, then ∂J/∂q and the total ∂J/∂T
     minco.solve_transposed_sparse(ab, lu_count, lu_index, gc)
     minco.propagate_adjoint(T, c, gc, gT, gq)
@@ -214,6 +234,8 @@ def cost_grad(x, data, grad):
             e = q[i, d] - centers[k, d]
             cost += prm.w_tie * e * e
             gq[i, d] += 2.0 * prm.w_tie * e
+            if gcen is not None:
+                gcen[k, d] -= 2.0 * prm.w_tie * e
     # ∇τ
     for i in range(n_pieces - 1):
         for d in range(3):
@@ -272,6 +294,361 @@ def polish_batch(x, n_pieces, head, tail, centers, half, prm, steps, grad_tol, d
     for b in prange(x.shape[0]):
         _polish_row(b, x, n_pieces, head, tail, centers, half, prm, steps, grad_tol, damping, H,
                     cost, energy, taken, grad_norm, status)
+
+
+@jitable
+def param_grad(x, data, grad, g_head, g_tail, g_centers, g_half):
+    """J at x (n,) and its partials in the parameters: ∇ₓJ to grad (n,), ∂J/∂head and ∂J/∂tail
+    (3, 3) (the adjoint ν's first and last three rows: head and tail are rows of b in
+    A c = b), ∂J/∂centers and ∂J/∂half (M, 3) (the cube and between-points penalties, the
+    waypoint tie; the start-in-cube test is a comparison and has none). → (J, energy)."""
+    n_pieces = data[0]
+    work = data[6]
+    g_centers[:, :] = 0.0
+    g_half[:, :] = 0.0
+    f, e = _cost_grad(x, data, grad, g_centers, g_half)
+    nu = work[2]
+    n6 = 6 * n_pieces
+    for k in range(3):
+        for d in range(3):
+            g_head[k, d] = nu[k, d]
+            g_tail[k, d] = nu[n6 - 3 + k, d]
+    return f, e
+
+
+@jitable
+def _dA_products(T, Td, c, nu, Ac, ATnu):
+    """For Ȧ = Σᵢ Ṫᵢ ∂A/∂Tᵢ: Ac (6N, 3) ← Ȧ c and ATnu (6N, 3) ← Ȧᵀ ν. Every T-dependent row
+    of A is a derivative row β_k(Tᵢ)·cᵢ (:mod:`e2eplan.traj.minco`), so its derivative is
+    β_{k+1}(Tᵢ)·cᵢ: the joint rows 6i+3… (orders ``JOINT_ROWS``) and the tail rows."""
+    n_pieces = T.shape[0]
+    n6 = 6 * n_pieces
+    row = np.empty(NCOEF)
+    Ac[:, :] = 0.0
+    ATnu[:, :] = 0.0
+    for i in range(n_pieces):
+        if i < n_pieces - 1:
+            first, count = 6 * i + 3, 6
+        else:
+            first, count = n6 - 3, 3
+        for r in range(count):
+            k = int(minco.JOINT_ROWS[r, 0]) if i < n_pieces - 1 else r
+            ri = first + r
+            minco.deriv_row(T[i], k + 1, row)
+            for d in range(3):
+                s = 0.0
+                for n in range(NCOEF):
+                    s += row[n] * c[6 * i + n, d]
+                    ATnu[6 * i + n, d] += Td[i] * row[n] * nu[ri, d]
+                Ac[ri, d] = Td[i] * s
+
+
+@jitable
+def _energy_partials_jvp(c, cd, T, Td, gcd) -> None:
+    """gcd (6N, 3) += the derivative of :func:`e2eplan.traj.minco.energy_partials`' ∂E/∂c
+    along (ċ = cd, Ṫ = Td) (its formulas differentiated once more)."""
+    for i in range(T.shape[0]):
+        t1 = T[i]
+        t2 = t1 * t1
+        t3 = t2 * t1
+        t4 = t2 * t2
+        t5 = t4 * t1
+        td = Td[i]
+        for d in range(3):
+            c3, c4, c5 = c[6 * i + 3, d], c[6 * i + 4, d], c[6 * i + 5, d]
+            e3, e4, e5 = cd[6 * i + 3, d], cd[6 * i + 4, d], cd[6 * i + 5, d]
+            gcd[6 * i + 3, d] += (72.0 * e3 * t1 + 144.0 * e4 * t2 + 240.0 * e5 * t3
+                                  + td * (72.0 * c3 + 288.0 * c4 * t1 + 720.0 * c5 * t2))
+            gcd[6 * i + 4, d] += (144.0 * e3 * t2 + 384.0 * e4 * t3 + 720.0 * e5 * t4
+                                  + td * (288.0 * c3 * t1 + 1152.0 * c4 * t2 + 2880.0 * c5 * t3))
+            gcd[6 * i + 5, d] += (240.0 * e3 * t3 + 720.0 * e4 * t4 + 1440.0 * e5 * t5
+                                  + td * (720.0 * c3 * t2 + 2880.0 * c4 * t3 + 7200.0 * c5 * t4))
+
+
+@jitable
+def _penalty_partials_jvp(n_pieces, c, cd, T, Td, head, centers, half, prm, gcd, gcen_d,
+                          ghalf_d) -> None:
+    """The derivative along (ċ = cd, Ṫ = Td) of :func:`penalty_partials`' ∂/∂c (added to gcd
+    (6N, 3)) and of its partials in the cube centres and half extents (added to gcen_d,
+    ghalf_d (M, 3)). The same samples, roles and membership tests as there; a sample at
+    t = (j/K)·Tᵢ moves by ṫ = (j/K)·Ṫᵢ and its state by β(t)·ċᵢ + (next derivative)·ṫ."""
+    lam = prm.lam
+    ks = prm.limit_samples
+    st = np.empty((4, 3))
+    sd = np.empty((4, 3))
+    wp, wv, wa = np.empty(3), np.empty(3), np.empty(3)
+    wpd, wvd, wad = np.empty(3), np.empty(3), np.empty(3)
+    pd, vd, ad = np.empty(3), np.empty(3), np.empty(3)
+    tmp = np.empty(3)
+    head_in = True
+    for d in range(3):
+        if abs(head[0, d] - centers[0, d]) > half[0, d]:
+            head_in = False
+    m = prm.cube_margin
+    for i in range(n_pieces):
+        for j in range(1, ks + 1):
+            s = j / ks
+            t = s * T[i]
+            td = s * Td[i]
+            derivs_at(c, i, t, st)
+            derivs_at(cd, i, t, sd)
+            for d in range(3):
+                pd[d] = sd[0, d] + st[1, d] * td
+                vd[d] = sd[1, d] + st[2, d] * td
+                ad[d] = sd[2, d] + st[3, d] * td
+                wp[d] = 0.0
+                wv[d] = 0.0
+                wa[d] = 0.0
+                wpd[d] = 0.0
+                wvd[d] = 0.0
+                wad[d] = 0.0
+            k, point, prev, this = sample_role(i, j, ks, lam)
+            kp = -1
+            if not point and prm.w_between > 0.0 and prev:
+                kp = prev_cube(k, head_in)
+            own = point or (prm.w_between > 0.0 and this)
+            out_k = False
+            out_p = False
+            for d in range(3):
+                if own and abs(st[0, d] - centers[k, d]) > half[k, d] - m:
+                    out_k = True
+                if kp >= 0 and abs(st[0, d] - centers[kp, d]) > half[kp, d] - m:
+                    out_p = True
+            for kk, out, w in ((k, out_k, prm.w_cube if point else prm.w_between), (kp, out_p, prm.w_between)):
+                if out:
+                    for d in range(3):
+                        _, hi, lo = cube_axis_sides_s(st[0, d], centers[kk, d], half[kk, d] - m,
+                                                      prm.mu_cube)
+                        dhi, dlo = cube_axis_dd_s(st[0, d], centers[kk, d], half[kk, d] - m,
+                                                  prm.mu_cube)
+                        wp[d] += w * (hi - lo)
+                        wpd[d] += w * (dhi + dlo) * pd[d]
+                        gcen_d[kk, d] -= w * (dhi + dlo) * pd[d]
+                        ghalf_d[kk, d] += w * (dlo - dhi) * pd[d]
+            if not _within_limits(st, prm):
+                _, vx, vy, vz = norm_limit_s(st[1, 0], st[1, 1], st[1, 2], prm.pen_v_max, prm.mu_dyn)
+                hx, hy, hz = norm_limit_hvp_s(st[1, 0], st[1, 1], st[1, 2], prm.pen_v_max,
+                                              prm.mu_dyn, vd[0], vd[1], vd[2])
+                wv[0], wv[1], wv[2] = prm.w_speed * vx, prm.w_speed * vy, prm.w_speed * vz
+                wvd[0], wvd[1], wvd[2] = prm.w_speed * hx, prm.w_speed * hy, prm.w_speed * hz
+                a0, a1, a2 = st[2, 0], st[2, 1], st[2, 2]
+                _, ax, ay, az = norm_limit_s(a0, a1, a2, prm.pen_a_max, prm.mu_dyn)
+                _, fx, fy, fz = thrust_s(a0, a1, a2, prm.g, prm.pen_thrust_min, prm.pen_thrust_max,
+                                         prm.mu_dyn)
+                _, tx, ty, tz = tilt_s(a0, a1, a2, prm.g, prm.pen_cos_tilt, prm.mu_dyn)
+                wa[0] = prm.w_acc * ax + prm.w_thrust * fx + prm.w_tilt * tx
+                wa[1] = prm.w_acc * ay + prm.w_thrust * fy + prm.w_tilt * ty
+                wa[2] = prm.w_acc * az + prm.w_thrust * fz + prm.w_tilt * tz
+                tmp[0], tmp[1], tmp[2] = norm_limit_hvp_s(a0, a1, a2, prm.pen_a_max, prm.mu_dyn,
+                                                          ad[0], ad[1], ad[2])
+                for d in range(3):
+                    wad[d] += prm.w_acc * tmp[d]
+                tmp[0], tmp[1], tmp[2] = thrust_hvp_s(a0, a1, a2, prm.g, prm.pen_thrust_min,
+                                                      prm.pen_thrust_max, prm.mu_dyn, ad[0],
+                                                      ad[1], ad[2])
+                for d in range(3):
+                    wad[d] += prm.w_thrust * tmp[d]
+                tmp[0], tmp[1], tmp[2] = tilt_hvp_s(a0, a1, a2, prm.g, prm.pen_cos_tilt,
+                                                    prm.mu_dyn, ad[0], ad[1], ad[2])
+                for d in range(3):
+                    wad[d] += prm.w_tilt * tmp[d]
+            # ∂/∂c = Σ_k β_k(t)·w_k  →  derivative Σ_k β_k(t)·ẇ_k + β_{k+1}(t)·ṫ·w_k
+            for order, w3, w3d in ((0, wp, wpd), (1, wv, wvd), (2, wa, wad)):
+                if w3[0] != 0.0 or w3[1] != 0.0 or w3[2] != 0.0 or w3d[0] != 0.0 \
+                        or w3d[1] != 0.0 or w3d[2] != 0.0:
+                    add_basis_row(gcd, i, t, order, w3d)
+                    for d in range(3):
+                        tmp[d] = td * w3[d]
+                    add_basis_row(gcd, i, t, order + 1, tmp)
+
+
+@jitable
+def param_grad_jvp(x, v, data, grad, gh_d, gt_d, gcen_d, ghalf_d):
+    """The derivative of :func:`param_grad`'s ∂J/∂φ along v (n,) in x, exactly (forward mode
+    by hand): ∂/∂φ [vᵀ∇ₓJ] = D_v ∂J/∂φ into gh_d, gt_d (3, 3) (head, tail) and gcen_d, ghalf_d
+    (M, 3). The chain: Ṫ = T'(τ)·v_τ; ċ = A⁻¹(ḃ − Ȧc) (ḃ the waypoint rows v_q); the
+    derivative ġ of ∂J/∂c (energy and penalty partials); ν̇ = A⁻ᵀ(ġ − Ȧᵀν), whose head and
+    tail rows are the head and tail parts; the penalties' and the tie's parts directly.
+    → (J, energy) at x (∇ₓJ to grad)."""
+    n_pieces, head, tail, centers, half, prm, work = data
+    ab, c, nu, T, _, _, _, _, _, _, lu_count, lu_index = work
+    f, e = cost_grad(x, data, grad)  # leaves c, ν = A⁻ᵀ∂J/∂c, T and the LU factors in work
+    nq = 3 * (n_pieces - 1)
+    n6 = 6 * n_pieces
+    Td = np.empty(n_pieces)
+    for i in range(n_pieces):
+        Td[i] = timemap.dT_dtau_scalar(x[nq + i]) * v[nq + i]
+    cd = np.empty((n6, 3))
+    ATnu = np.empty((n6, 3))
+    _dA_products(T, Td, c, nu, cd, ATnu)
+    for r in range(n6):
+        for d in range(3):
+            cd[r, d] = -cd[r, d]
+    for i in range(n_pieces - 1):
+        for d in range(3):
+            cd[6 * i + 5, d] += v[3 * i + d]
+    minco.solve_sparse(ab, lu_count, lu_index, cd)
+    gcd = np.zeros((n6, 3))
+    gcen_d[:, :] = 0.0
+    ghalf_d[:, :] = 0.0
+    _energy_partials_jvp(c, cd, T, Td, gcd)
+    _penalty_partials_jvp(n_pieces, c, cd, T, Td, head, centers, half, prm, gcd, gcen_d, ghalf_d)
+    for r in range(n6):
+        for d in range(3):
+            gcd[r, d] -= ATnu[r, d]
+    minco.solve_transposed_sparse(ab, lu_count, lu_index, gcd)
+    for k in range(3):
+        for d in range(3):
+            gh_d[k, d] = gcd[k, d]
+            gt_d[k, d] = gcd[n6 - 3 + k, d]
+    lam = prm.lam
+    for i in range(n_pieces - 1):
+        for d in range(3):
+            gcen_d[(i + 1) * lam - 1, d] -= 2.0 * prm.w_tie * v[3 * i + d]
+    return f, e
+
+
+@njit(cache=True)
+def finish_batch(x, n_pieces, head, tail, centers, half, prm, damping, H, L, cost, energy,
+                 viol, step_ok):
+    """What the layer reports and keeps at its solutions x (B, n), one thread (a few µs a
+    problem): cost, energy (B,) = J and ∫‖jerk‖² at x (inf where the input is not finite);
+    viol (B,) the dense check of the trajectory (:func:`dense_violation`, inf where its
+    coefficients are not finite); L (B, n, n) the lower Cholesky factor of H + μI with
+    μ = damping·max(1, max|diag H|) (:func:`~e2eplan.opt.newton.shifted_cholesky`); step_ok
+    (B,) bool: that first shift was positive definite and the Newton step (H + μI)⁻¹∇J(x) is
+    finite — the rule of :func:`e2eplan.opt.implicit.implicit_output`."""
+    n = x.shape[1]
+    g = np.empty(n)
+    s = np.empty(n)
+    st = np.empty((4, 3))
+    work = work_arrays(n_pieces)
+    for b in range(x.shape[0]):
+        step_ok[b] = False
+        if not (finite(x[b]) and finite(head[b]) and finite(tail[b]) and finite(centers[b])
+                and finite(half[b])):
+            cost[b] = math.inf
+            energy[b] = math.inf
+            viol[b] = math.inf
+            continue
+        data = (n_pieces, head[b], tail[b], centers[b], half[b], prm, work)
+        f, e = cost_grad(x[b], data, g)
+        cost[b] = f if math.isfinite(f) else math.inf
+        energy[b] = e
+        c, T = work[1], work[3]
+        if finite(c) and finite(T):
+            viol[b] = dense_violation(n_pieces, c, T, head[b], centers[b], half[b], prm, st)
+        else:
+            viol[b] = math.inf
+        scale = 1.0
+        for i in range(n):
+            scale = max(scale, abs(H[b, i, i]))
+        mu = shifted_cholesky(H[b], damping, L[b])
+        if not mu <= damping * scale * (1.0 + 1e-12):
+            continue
+        cholesky_solve(L[b], g, s)
+        step_ok[b] = finite(s)
+
+
+@njit(cache=True)
+def implicit_vjp_batch(x, grad_x, L, ok, n_pieces, head, tail, centers, half, prm, g_head,
+                       g_tail, g_centers, g_half):
+    """The implicit derivative's backward, one thread: for the upstream gradient grad_x
+    (B, n) of the layer's x* (B, n), the gradient of the loss in the parameters,
+    −∂/∂φ [vᵀ∇ₓJ(x*, φ)] with v = (H + μI)⁻¹ grad_x (L from :func:`finish_batch`), into
+    g_head, g_tail (B, 3, 3), g_centers, g_half (B, M, 3); zero where ``ok`` (B,) is False
+    (the rule of :func:`e2eplan.opt.implicit.implicit_output`, whose autograd graph of the
+    objective this replaces: the mixed derivative is :func:`param_grad_jvp`, exact)."""
+    B, n = x.shape
+    M = centers.shape[1]
+    v = np.empty(n)
+    grad = np.empty(n)
+    gh = np.empty((3, 3))
+    gt = np.empty((3, 3))
+    gc = np.empty((M, 3))
+    gs = np.empty((M, 3))
+    work = work_arrays(n_pieces)
+    for b in range(B):
+        g_head[b, :, :] = 0.0
+        g_tail[b, :, :] = 0.0
+        g_centers[b, :, :] = 0.0
+        g_half[b, :, :] = 0.0
+        if not ok[b]:
+            continue
+        cholesky_solve(L[b], grad_x[b], v)
+        data = (n_pieces, head[b], tail[b], centers[b], half[b], prm, work)
+        param_grad_jvp(x[b], v, data, grad, gh, gt, gc, gs)
+        for i in range(3):
+            for d in range(3):
+                g_head[b, i, d] = -gh[i, d]
+                g_tail[b, i, d] = -gt[i, d]
+        for i in range(M):
+            for d in range(3):
+                g_centers[b, i, d] = -gc[i, d]
+                g_half[b, i, d] = -gs[i, d]
+
+
+@njit(cache=True)
+def param_objective_jvp(x, v, n_pieces, head, tail, centers, half, prm):
+    """Compiled :func:`param_grad_jvp` of one problem (for tests): → (D_v ∂J/∂head,
+    D_v ∂J/∂tail (3, 3), D_v ∂J/∂centers, D_v ∂J/∂half (M, 3))."""
+    grad = np.empty(x.shape[0])
+    gh = np.empty((3, 3))
+    gt = np.empty((3, 3))
+    gc = np.empty(centers.shape)
+    gs = np.empty(centers.shape)
+    param_grad_jvp(x, v, (n_pieces, head, tail, centers, half, prm, work_arrays(n_pieces)),
+                   grad, gh, gt, gc, gs)
+    return gh, gt, gc, gs
+
+
+@njit(cache=True)
+def param_objective(x, n_pieces, head, tail, centers, half, prm):
+    """Compiled :func:`param_grad` of one problem (for tests): → (J, ∇ₓJ (n,), ∂J/∂head,
+    ∂J/∂tail (3, 3), ∂J/∂centers, ∂J/∂half (M, 3))."""
+    grad = np.empty(x.shape[0])
+    gh = np.empty((3, 3))
+    gt = np.empty((3, 3))
+    gc = np.empty(centers.shape)
+    gs = np.empty(centers.shape)
+    f, _ = param_grad(x, (n_pieces, head, tail, centers, half, prm, work_arrays(n_pieces)),
+                      grad, gh, gt, gc, gs)
+    return f, grad, gh, gt, gc, gs
+
+
+@njit(cache=True)
+def energy_batch(head, tail, q, T, energy, g_head, g_tail, g_q, g_T):
+    """∫‖jerk‖² dt of B MINCO trajectories and its exact gradient, one thread: head, tail
+    (B, 3, 3), q (B, N−1, 3), T (B, N) → energy (B,), g_head, g_tail (B, 3, 3), g_q (B, N−1, 3),
+    g_T (B, N) (the adjoint of :func:`e2eplan.traj.minco.propagate_adjoint`; ∂E/∂head and
+    ∂E/∂tail are the adjoint's first and last rows). NaN where an input row is not finite."""
+    B, n_pieces = T.shape
+    n6 = 6 * n_pieces
+    ab = np.empty((n6, 2 * minco.BAND + 1))
+    c = np.empty((n6, 3))
+    gc = np.empty((n6, 3))
+    lu_count, lu_index = minco.lu_pattern(n_pieces)
+    for b in range(B):
+        if not (finite(head[b]) and finite(tail[b]) and finite(q[b]) and finite(T[b])):
+            energy[b] = math.nan
+            g_head[b, :, :] = math.nan
+            g_tail[b, :, :] = math.nan
+            g_q[b, :, :] = math.nan
+            g_T[b, :] = math.nan
+            continue
+        minco.fill_system(T[b], ab)
+        minco.factor_sparse(ab, lu_count, lu_index)
+        minco.fill_rhs(head[b], tail[b], q[b], c)
+        minco.solve_sparse(ab, lu_count, lu_index, c)
+        gc[:, :] = 0.0
+        g_T[b, :] = 0.0
+        energy[b] = minco.energy_partials(c, T[b], gc, g_T[b])
+        minco.solve_transposed_sparse(ab, lu_count, lu_index, gc)
+        minco.propagate_adjoint(T[b], c, gc, g_T[b], g_q[b])
+        for k in range(3):
+            for d in range(3):
+                g_head[b, k, d] = gc[k, d]
+                g_tail[b, k, d] = gc[n6 - 3 + k, d]
 
 
 @jitable

@@ -54,6 +54,58 @@ def _np(t: torch.Tensor) -> np.ndarray:
     return np.ascontiguousarray(t.detach().double().cpu().numpy())
 
 
+@dataclass
+class _NumbaSolution:
+    """The CPU path's solutions and what its implicit backward needs (float64 numpy)."""
+
+    x: np.ndarray
+    """(B, n) x*."""
+    L: np.ndarray
+    """(B, n, n) lower Cholesky factor of H + μI (:func:`e2eplan.opt.kernels.finish_batch`)."""
+    step_ok: np.ndarray
+    """(B,) bool: that factor is the first shift's and the Newton step at x* is finite."""
+    problem: tuple
+    """(head, tail (B, 3, 3), centers, half (B, M, 3), KernelParams, pieces)."""
+
+
+class _NumbaImplicit(torch.autograd.Function):
+    """x* with the implicit derivative of :func:`e2eplan.opt.implicit.implicit_output`, its
+    backward compiled (:func:`e2eplan.opt.kernels.implicit_vjp_batch`): no autograd graph of
+    the objective, the same gradient (the mixed derivative by hand, exact)."""
+
+    @staticmethod
+    def forward(ctx, x, head, tail, centers, half, sol, ok):
+        ctx.sol, ctx.ok, ctx.half_shape = sol, ok, tuple(half.shape)
+        return x.detach().clone()
+
+    @staticmethod
+    def backward(ctx, grad_x):
+        from e2eplan.opt import kernels
+
+        sol = ctx.sol
+        head, tail, centers, half, prm, pieces = sol.problem
+        B, M = centers.shape[:2]
+        gh, gt = np.empty((B, 3, 3)), np.empty((B, 3, 3))
+        gc, gs = np.empty((B, M, 3)), np.empty((B, M, 3))
+        kernels.implicit_vjp_batch(sol.x, _np(grad_x), sol.L, ctx.ok, pieces, head, tail, centers,
+                                   half, prm, gh, gt, gc, gs)
+        if len(ctx.half_shape) == 2:
+            gs = gs.sum(-1)
+        as_t = lambda a: torch.as_tensor(a, dtype=grad_x.dtype, device=grad_x.device)  # noqa: E731
+        need = ctx.needs_input_grad
+        return (None, *(as_t(a) if need[i + 1] else None for i, a in enumerate((gh, gt, gc, gs))),
+                None, None)
+
+
+def numba_implicit_output(x_value: torch.Tensor, params: tuple, sol: _NumbaSolution,
+                          mask: torch.Tensor) -> torch.Tensor:
+    """The CPU twin of :func:`e2eplan.opt.implicit.implicit_output` at the polished x*:
+    value x*, gradient −(H + μI)⁻¹∇²ₓφJ in ``params`` = (head, tail, centers, half) on the
+    samples where ``mask`` and ``sol.step_ok`` hold (zero elsewhere)."""
+    ok = np.ascontiguousarray(sol.step_ok & mask.detach().cpu().numpy())
+    return _NumbaImplicit.apply(x_value, *params, sol, ok)
+
+
 class Backward(str, Enum):
     """How gradients flow through the optimum."""
 
@@ -245,6 +297,25 @@ class CubeTrajectoryLayer(nn.Module):
         gnorm = np.where(np.isfinite(gnorm), gnorm, np.inf)
         return as_t(np.where(np.isfinite(xs), xs, x_np)), as_t(gnorm), as_t(np.where(np.isfinite(H), H, 0.0))
 
+    def _finish_numba(self, head, tail, centers, half, x, H):
+        """J, energy and the dense check at the polished x (B, n) and the Hessian's factor, in
+        one compiled call → (cost, energy, max_violation (B,) float64 tensors, _NumbaSolution)."""
+        from e2eplan.opt import kernels
+        from e2eplan.opt.problem import pack_params, prepare_batch
+
+        h, t, c, s, lam = prepare_batch(*(_np(a) for a in (head, tail, centers, half)), self.pieces,
+                                        self.options)
+        prm = pack_params(self.limits, self.options, self.rho, lam)
+        x_np, H_np = _np(x), _np(H)
+        B, n = x_np.shape
+        L = np.zeros((B, n, n))
+        cost, energy, viol = np.empty(B), np.empty(B), np.empty(B)
+        step_ok = np.zeros(B, dtype=np.bool_)
+        kernels.finish_batch(x_np, self.pieces, h, t, c, s, prm, self.damping, H_np, L, cost, energy,
+                             viol, step_ok)
+        as_t = lambda a: torch.as_tensor(a, dtype=torch.float64, device=centers.device)  # noqa: E731
+        return as_t(cost), as_t(energy), as_t(viol), _NumbaSolution(x_np, L, step_ok, (h, t, c, s, prm, self.pieces))
+
     def _warm_start(self, head, tail, centers) -> torch.Tensor:
         """The solver's warm start (cube centres, durations from distance / speed) as x (B, 4N−3)."""
         from e2eplan.opt.solver_torch import warm_start_x
@@ -281,22 +352,27 @@ class CubeTrajectoryLayer(nn.Module):
         needs_grad = torch.is_grad_enabled() and any(a.requires_grad for a in (head, tail, centers, half))
 
         unroll = self.backward_mode is Backward.UNROLL and needs_grad
+        compiled = not unroll and not self._use_torch(c64)  # the CPU path, numba throughout
         if unroll:
             x_out, gnorm = self._unroll((h64, t64, c64, s64), self._warm_start(h64, t64, c64))
             x_value = x_out.detach()
-        elif not self._use_torch(c64):
+        elif compiled:
             x_value, gnorm, H = self._polish_numba(h64, t64, c64, s64, x_solver)
         else:  # the torch Newton loop, on the device
             r = newton(self._f, x_solver, params, steps=self.polish_steps, damping=self.damping,
                        grad_tol=self.polish_target, keep_best=True)
             x_value, gnorm, H = r.x, r.grad_norm, r.hessian
-        with torch.no_grad():  # J and the dense check at the returned solution, once
-            q_v, tau_v = split_x(x_value, self.pieces)
-            terms = cost_terms(q_v, tau_v, h64, t64, c64, s64, self.limits, self.rho, self.options)
-            cost = sum(terms.values())
-            T_v = durations(tau_v, self.options)
-            viol = dense_violation(minco_torch.coefficients(h64, t64, q_v, T_v), T_v, h64, c64,
-                                   s64, self.limits, self.options.check_samples)
+        if compiled:  # J, the energy and the dense check by the kernels (equal to the torch ones)
+            cost, energy, viol, sol = self._finish_numba(h64, t64, c64, s64, x_value, H)
+        else:
+            with torch.no_grad():  # J and the dense check at the returned solution, once
+                q_v, tau_v = split_x(x_value, self.pieces)
+                terms = cost_terms(q_v, tau_v, h64, t64, c64, s64, self.limits, self.rho, self.options)
+                cost = sum(terms.values())
+                energy = terms["energy"]
+                T_v = durations(tau_v, self.options)
+                viol = dense_violation(minco_torch.coefficients(h64, t64, q_v, T_v), T_v, h64, c64,
+                                       s64, self.limits, self.options.check_samples)
         converged = finite_in & torch.isfinite(cost) & (gnorm <= self.polish_tol * cost.abs().clamp_min(1.0))
         if not needs_grad:
             x_out = x_value
@@ -307,6 +383,8 @@ class CubeTrajectoryLayer(nn.Module):
                 x_value, h64, t64, c64, s64, self.limits, self.rho, self.options, self.lam,
                 mask=converged, damping=self.damping,
             )
+        elif compiled:
+            x_out = numba_implicit_output(x_value, params, sol, converged)
         elif not unroll:
             x_out = implicit_output(self._f, x_value, params, H, damping=self.damping, mask=converged)
         q, tau = split_x(x_out, self.pieces)
@@ -315,7 +393,7 @@ class CubeTrajectoryLayer(nn.Module):
             converged=converged,
             iterations=iterations,
             cost=torch.where(torch.isfinite(cost), cost, torch.full_like(cost, float("inf"))).to(out_dtype),
-            energy=terms["energy"].to(out_dtype),
+            energy=energy.to(out_dtype),
             max_violation=viol.to(out_dtype),
             grad_norm=gnorm.to(out_dtype),
             status=status,
@@ -328,6 +406,40 @@ def trajectory_coefficients(head: torch.Tensor, tail: torch.Tensor, q: torch.Ten
     return minco_torch.coefficients(head, tail, q, T)
 
 
+class _EnergyNumba(torch.autograd.Function):
+    """∫‖jerk‖² dt by :func:`e2eplan.opt.kernels.energy_batch`: value and exact gradient in one
+    compiled call (no batched dense solve, no autograd graph); differentiable once."""
+
+    @staticmethod
+    def forward(ctx, head, tail, q, T):
+        from e2eplan.opt import kernels
+
+        kernels.ensure_fresh_cache()
+        B, N = T.shape
+        E = np.empty(B)
+        gh, gt, gq, gT = np.empty((B, 3, 3)), np.empty((B, 3, 3)), np.empty((B, N - 1, 3)), np.empty((B, N))
+        kernels.energy_batch(_np(head), _np(tail), _np(q), _np(T), E, gh, gt, gq, gT)
+        ctx.grads = (gh, gt, gq, gT)
+        return torch.as_tensor(E, dtype=T.dtype)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_E):
+        w = grad_E.detach().to(torch.float64).numpy()
+        out = []
+        for need, g in zip(ctx.needs_input_grad, ctx.grads):
+            out.append(torch.as_tensor(w.reshape(-1, *[1] * (g.ndim - 1)) * g, dtype=grad_E.dtype) if need else None)
+        return tuple(out)
+
+
 def trajectory_energy(head: torch.Tensor, tail: torch.Tensor, q: torch.Tensor, T: torch.Tensor) -> torch.Tensor:
-    """∫‖jerk‖² dt (B,) of the layer's output (differentiable)."""
+    """∫‖jerk‖² dt (B,) of the layer's output (differentiable in all four; head, tail (B, 3, 3),
+    q (B, N−1, 3), T (B, N)). On CPU tensors of one floating dtype, the compiled value and
+    gradient (:class:`_EnergyNumba`, once differentiable); elsewhere (a GPU, mixed dtypes)
+    the torch MINCO solve."""
+    args = (head, tail, q, T)
+    dtypes = {a.dtype for a in args}
+    if all(a.device.type == "cpu" for a in args) and len(dtypes) == 1 and next(iter(dtypes)).is_floating_point \
+            and T.dim() == 2 and T.shape[1] >= 1 and q.shape == (T.shape[0], T.shape[1] - 1, 3):
+        return _EnergyNumba.apply(*args)
     return minco_torch.energy(minco_torch.coefficients(head, tail, q, T), T)

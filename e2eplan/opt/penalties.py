@@ -178,6 +178,16 @@ def cube_axis_s(p: float, c: float, h: float, mu: float):
 
 
 @jitable
+def cube_axis_sides_s(p: float, c: float, h: float, mu: float):
+    """One axis of :func:`cube_penalty` with both sides' slopes: (value, ℓ'(p − c − h),
+    ℓ'(c − p − h)). The partials of the value: ∂/∂p = hi − lo, ∂/∂c = lo − hi, ∂/∂h = −hi − lo
+    (the parameter gradient of the implicit derivative, :func:`e2eplan.opt.kernels.param_grad`)."""
+    v_hi, g_hi = smoothed_l1_s(p - c - h, mu)
+    v_lo, g_lo = smoothed_l1_s(c - p - h, mu)
+    return v_hi + v_lo, g_hi, g_lo
+
+
+@jitable
 def norm_limit_s(x: float, y: float, z: float, limit: float, mu: float):
     """Scalar :func:`norm_limit_penalty`: (value, ∂/∂x, ∂/∂y, ∂/∂z)."""
     n = math.sqrt(x * x + y * y + z * z + NORM_EPS)
@@ -205,6 +215,74 @@ def tilt_s(ax: float, ay: float, az: float, g: float, cos_tilt: float, mu: float
     val, d = smoothed_l1_s(cos_tilt * fn - fz, mu)
     c = cos_tilt * d / fn
     return val, c * ax, c * ay, c * fz - d
+
+
+# ---------------------------------------------------------------------------- second derivatives
+# The curvature of each scalar twin along a direction u, for the exact directional derivative
+# of the gradient that the implicit backward needs (:func:`e2eplan.opt.kernels.param_grad_jvp`);
+# each is held equal to central differences of its twin's gradient by tests/opt/test_penalties.py.
+
+
+@jitable
+def smoothed_l1_dd_s(x: float, mu: float) -> float:
+    """ℓ''(x) of :func:`smoothed_l1_s`: 6r(1 − r)/μ, r = x/μ, on (0, μ), else 0."""
+    if x <= 0.0 or x >= mu:
+        return 0.0
+    r = x / mu
+    return 6.0 * r * (1.0 - r) / mu
+
+
+@jitable
+def cube_axis_dd_s(p: float, c: float, h: float, mu: float):
+    """One axis of the cube penalty: (ℓ''(p − c − h), ℓ''(c − p − h)), the two sides'
+    curvatures (∂²/∂p² = hi + lo, ∂²/∂p∂c = −hi − lo, ∂²/∂p∂h = lo − hi)."""
+    return smoothed_l1_dd_s(p - c - h, mu), smoothed_l1_dd_s(c - p - h, mu)
+
+
+@jitable
+def norm_limit_hvp_s(x: float, y: float, z: float, limit: float, mu: float, ux: float,
+                     uy: float, uz: float):
+    """∇²(:func:`norm_limit_s`)·u: (ℓ''/n² − ℓ'/n³)(v·u) v + (ℓ'/n) u, n the smooth norm."""
+    n = math.sqrt(x * x + y * y + z * z + NORM_EPS)
+    _, d = smoothed_l1_s(n - limit, mu)
+    dd = smoothed_l1_dd_s(n - limit, mu)
+    a = (dd / n - d / (n * n)) / n * (x * ux + y * uy + z * uz)
+    b = d / n
+    return a * x + b * ux, a * y + b * uy, a * z + b * uz
+
+
+@jitable
+def thrust_hvp_s(ax: float, ay: float, az: float, g: float, f_min: float, f_max: float,
+                 mu: float, ux: float, uy: float, uz: float):
+    """∇²(:func:`thrust_s`)·u in a: (D₂/‖f‖² − D₁/‖f‖³)(f·u) f + (D₁/‖f‖) u with
+    D₁ = ℓ'(‖f‖ − f_max) − ℓ'(f_min − ‖f‖), D₂ = ℓ''(‖f‖ − f_max) + ℓ''(f_min − ‖f‖)."""
+    fz = az + g
+    fn = math.sqrt(ax * ax + ay * ay + fz * fz + NORM_EPS)
+    _, d_hi = smoothed_l1_s(fn - f_max, mu)
+    _, d_lo = smoothed_l1_s(f_min - fn, mu)
+    d1 = d_hi - d_lo
+    d2 = smoothed_l1_dd_s(fn - f_max, mu) + smoothed_l1_dd_s(f_min - fn, mu)
+    a = (d2 / fn - d1 / (fn * fn)) / fn * (ax * ux + ay * uy + fz * uz)
+    b = d1 / fn
+    return a * ax + b * ux, a * ay + b * uy, a * fz + b * uz
+
+
+@jitable
+def tilt_hvp_s(ax: float, ay: float, az: float, g: float, cos_tilt: float, mu: float,
+               ux: float, uy: float, uz: float):
+    """∇²(:func:`tilt_s`)·u in a: ℓ''(s)(∇s·u)∇s + ℓ'(s) cos θ (u/‖f‖ − (f·u) f/‖f‖³),
+    s = cos θ ‖f‖ − f_z, ∇s = cos θ f/‖f‖ − e_z."""
+    fz = az + g
+    fn = math.sqrt(ax * ax + ay * ay + fz * fz + NORM_EPS)
+    sv = cos_tilt * fn - fz
+    _, d = smoothed_l1_s(sv, mu)
+    dd = smoothed_l1_dd_s(sv, mu)
+    sx, sy, sz = cos_tilt * ax / fn, cos_tilt * ay / fn, cos_tilt * fz / fn - 1.0
+    a = dd * (sx * ux + sy * uy + sz * uz)
+    fu = (ax * ux + ay * uy + fz * uz) / (fn * fn * fn)
+    b = d * cos_tilt
+    return (a * sx + b * (ux / fn - fu * ax), a * sy + b * (uy / fn - fu * ay),
+            a * sz + b * (uz / fn - fu * fz))
 
 
 # ---------------------------------------------------------------------------- sample grid
