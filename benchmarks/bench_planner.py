@@ -2,14 +2,15 @@
 
     python benchmarks/bench_planner.py --model model.h5 --primitives primitives.h5 \
         --dataset dataset.h5 --worlds worlds.h5 [--plans 300] [--steps 6] \
-        [--backend torch|onnxruntime|both] [--onnx-options] [--no-throughput]
+        [--backend torch|onnxruntime|both] [--onnx-options] [--no-throughput] [--top-k 5 --fallback-k 15]
 
 Latency (a subprocess with torch, numba, BLAS and ONNX Runtime on 1 thread): ``LearnedPlanner.plan``
 on val depth images of the dataset with their states, after a warm-up, each image planned by every
 ``--backend`` in turn (so both see the same machine load); p50 / p90 of every part of
 ``latency_ms`` (preprocess, network: encoder, logits, top-k corridors; optimisation:
 ``plan_in_cubes_batch`` of the k corridors; gate; selection; total: depth in → trajectory out),
-for top-1, top-3 and the unoptimised spline baseline.
+for top-1, top-3, the bench's setting (``--top-k`` corridors, ``--fallback-k`` more when none flies) and
+the unoptimised spline baseline; the total's p95, mean and std too.
 
 Network only (same subprocess): ``PlannerNet.top_k`` under ``torch.inference_mode`` against
 ``OrtNetwork.top_k`` (the exported graph, one thread, all graph optimisations) at batch 1, k = 3,
@@ -45,7 +46,9 @@ def _backends(args) -> list[str]:
 def _stats(values) -> dict:
     import numpy as np
 
-    return {"p50": float(np.percentile(values, 50)), "p90": float(np.percentile(values, 90))}
+    v = np.asarray(values, dtype=np.float64)
+    return {"p50": float(np.percentile(v, 50)), "p90": float(np.percentile(v, 90)), "p95": float(np.percentile(v, 95)),
+            "mean": float(v.mean()), "std": float(v.std())}
 
 
 def _latency(args) -> dict:
@@ -59,8 +62,11 @@ def _latency(args) -> dict:
     ds = read_dataset(args.dataset)
     rows = np.flatnonzero(ds.split == 1)[: args.plans]
     out = {"plans": len(rows), "backends": _backends(args)}
-    for name, k, opt in (("top1", 1, True), ("top3", 3, True), ("spline", 1, False)):
+    for name, k, opt, fallback in (("top1", 1, True, 0), ("top3", 3, True, 0), ("bench", args.top_k, True, args.fallback_k),
+                                   ("spline", 1, False, 0)):
         planners = {b: LearnedPlanner.from_files(args.model, args.primitives, top_k=k, optimize=opt, backend=b) for b in _backends(args)}
+        for planner in planners.values():
+            planner.fallback_k = int(fallback)
         for planner in planners.values():
             for r in rows[:5]:  # warm-up: numba cache load, torch kernels, ORT's first run
                 planner.plan(ds.depth_m(r), ds.velocity[r], ds.acceleration[r], ds.goal[r])
@@ -270,6 +276,8 @@ def main() -> None:
     ap.add_argument("--worlds", required=True)
     ap.add_argument("--plans", type=int, default=300)
     ap.add_argument("--steps", type=int, default=6)
+    ap.add_argument("--top-k", type=int, default=5, help="the 'bench' row's top_k (the default preset's bench.top_k)")
+    ap.add_argument("--fallback-k", type=int, default=15, help="the 'bench' row's fallback_k (the default preset's bench.fallback_k)")
     ap.add_argument("--backend", choices=("torch", "onnxruntime", "both"), default="both",
                     help="the planner's network runtime(s) to time (default both, on the same images)")
     ap.add_argument("--onnx-options", action="store_true", help="also time ONNX Runtime variants (optimisation levels, int8)")
@@ -292,10 +300,12 @@ def main() -> None:
         results[part] = json.loads(proc.stdout.strip().splitlines()[-1])
     lat = results["latency"]
     print(f"planner latency, batch 1, one core, {lat['plans']} val images (ms, p50 / p90):")
-    for name in ("top1", "top3", "spline"):
+    print(f"  (bench = the bench's setting: top-{args.top_k}, fallback {args.fallback_k}, the depth gate; every row has the gate)")
+    for name in ("top1", "top3", "bench", "spline"):
         for b, r in lat[name].items():
             parts_ = "   ".join(f"{key} {r[key]['p50']:.2f} / {r[key]['p90']:.2f}" for key in PARTS)
-            print(f"  {name:6s} {b:11s}  {parts_}   ok {100 * r['ok']:.1f} %")
+            t = r["total"]
+            print(f"  {name:6s} {b:11s}  {parts_}   (total p95 {t['p95']:.2f}, mean {t['mean']:.2f} ± {t['std']:.2f})   ok {100 * r['ok']:.1f} %")
     print("network only, batch 1, k = 3, one thread (ms, p50 / p90):")
     for n, r in lat["network_only"].items():
         if n != "int8":
