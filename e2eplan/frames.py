@@ -152,3 +152,17 @@ def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
         ],
         -2,
     )
+
+
+def planning_yaw(quaternion_xyzw: np.ndarray) -> np.ndarray:
+    """Start yaw ψ (S,) of the planning frame from the dataset's flatness attitude (S, 4) x y z w.
+
+    :func:`e2eplan.frames.flatness_quaternion` builds y_b = normalise(z_b × x_c) from the heading
+    x_c = (cos ψ, sin ψ, 0), so x_c is the horizontal unit vector orthogonal to y_b:
+    ±(y_b,y, −y_b,x, 0), the sign that makes it agree with x_b.
+    """
+    R = quaternion_to_rotation(np.asarray(quaternion_xyzw, dtype=np.float64))
+    x_b, y_b = R[..., :, 0], R[..., :, 1]
+    hx, hy = y_b[..., 1], -y_b[..., 0]
+    sign = np.where(hx * x_b[..., 0] + hy * x_b[..., 1] >= 0, 1.0, -1.0)
+    return np.arctan2(sign * hy, sign * hx)

@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from e2eplan.episodes import edge_endpoints
 from e2eplan.expert.config import RecordExpertsConfig
 from e2eplan.expert.corridor import (Corridor, assign_points, box_margin, build_corridor, corridor_free,
                                      path_points)
@@ -225,26 +226,9 @@ def plan_step(world: World, grid: OccupancyGrid, cfg: RecordExpertsConfig, setti
 
 def episode_endpoints(world: World, grid: OccupancyGrid, cfg: RecordExpertsConfig,
                       rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Start and global goal (3,) each: a random edge (−x, +x, −y, +y), the start ``edge_offset``
-    inside it at a uniform position along it, the goal likewise at the opposite edge; heights
-    uniform in ``start_height``, clipped to where grid cells are free of ground and ceiling."""
-    W, L, H = world.size
-    edge = int(rng.integers(4))
-    z_lo = max(cfg.start_height[0], grid.threshold + grid.resolution)
-    z_hi = min(cfg.start_height[1], H - grid.threshold - grid.resolution)
-    if z_lo > z_hi:
-        z_lo = z_hi = 0.5 * H
-    along = L if edge < 2 else W
-    off = cfg.edge_offset
-    a_lo, a_hi = min(off, 0.5 * along), max(along - off, 0.5 * along)
-    s_start, s_goal = rng.uniform(a_lo, a_hi, size=2)
-    z_start, z_goal = rng.uniform(z_lo, z_hi, size=2)
-    across = W if edge < 2 else L
-    n_start = off if edge % 2 == 0 else across - off
-    n_goal = across - n_start
-    if edge < 2:
-        return np.array([n_start, s_start, z_start]), np.array([n_goal, s_goal, z_goal])
-    return np.array([s_start, n_start, z_start]), np.array([s_goal, n_goal, z_goal])
+    """Start and global goal (3,) each: :func:`e2eplan.episodes.edge_endpoints` (a random edge,
+    the opposite edge) with ``cfg``'s edge offset and start heights and the grid's clearance."""
+    return edge_endpoints(world.size, cfg.edge_offset, cfg.start_height, grid.threshold, grid.resolution, rng)
 
 
 @dataclass

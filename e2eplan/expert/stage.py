@@ -13,10 +13,11 @@ import os
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from e2eplan.config import Params, stage_config
+from e2eplan.configlib import stage_config
 from e2eplan.expert.config import RecordExpertsConfig
 from e2eplan.expert.grid import build_grid
 from e2eplan.expert.io import SPLIT_CODES, ExpertTable, write_experts
@@ -25,6 +26,9 @@ from e2eplan.expert.planner import PlannerSettings, run_episode
 from e2eplan.geometry import World
 from e2eplan.parallel import episode_runs, run_shards
 from e2eplan.world.io import read_worlds
+
+if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
+    from e2eplan.config import Params
 
 
 @dataclass(frozen=True)

@@ -320,8 +320,8 @@ def load_network(path: str | os.PathLike):
 def trained_common(mf: ModelFile):
     """The ``common`` config a model was trained with (pieces, λ, limits, ρ, horizon, camera), as
     the configuration loader builds it (ArtifactError naming the file and the key otherwise)."""
-    # TODO(issue 21): the generic loader and the common section move below the stages; import them from there
-    from e2eplan.config import CommonConfig, build
+    from e2eplan.common import CommonConfig
+    from e2eplan.configlib import build
 
     section = mf.config.get("common")
     if not isinstance(section, dict):

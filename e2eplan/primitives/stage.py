@@ -12,16 +12,20 @@ import logging
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from e2eplan.artifacts import require_attr_match, write_artifact, write_dataset
-from e2eplan.config import Params, stage_config
+from e2eplan.configlib import stage_config
 from e2eplan.errors import ConfigError
 from e2eplan.expert.io import SPLIT_CODES, read_experts
 from e2eplan.primitives.features import NORMALISATION, primitive_features, rms_distance
 from e2eplan.primitives.io import PRIMITIVES_SCHEMA
 from e2eplan.primitives.library import build_library
+
+if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
+    from e2eplan.config import Params
 
 log = logging.getLogger(__name__)
 

@@ -16,11 +16,12 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from e2eplan.artifacts import open_artifact, recorded_inputs, require_attr_match, write_artifact, write_dataset
-from e2eplan.config import Params, stage_config
+from e2eplan.configlib import stage_config
 from e2eplan.errors import ArtifactError
 from e2eplan.expert.io import ExpertTable, read_experts
 from e2eplan.frames import cube_half_in_planning, flatness_quaternion, vectors_world_to_planning, world_to_planning
@@ -31,6 +32,9 @@ from e2eplan.render.camera import Camera, augment_depth
 from e2eplan.render.config import RenderDatasetConfig
 from e2eplan.render.dataset_io import DATASET_SCHEMA, DEPTH_SCALE, depth_to_mm
 from e2eplan.world.io import WORLDS_SCHEMA
+
+if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
+    from e2eplan.config import Params
 
 
 # --------------------------------------------------------------------------- labels

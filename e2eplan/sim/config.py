@@ -16,6 +16,21 @@ from dataclasses import dataclass, field
 from e2eplan.fields import param
 
 
+class PlannerKind(str, enum.Enum):
+    """Which planner ``e2eplan fly --planner`` flies (parses straight from the flag)."""
+
+    CLASSICAL = "classical"
+    """Occupancy map fused from the depth images, then the expert's search, corridor and MINCO."""
+    LEARNED = "learned"
+    """The joint (w/ Opt.) model (wired by the bench issue)."""
+    LEARNED_NOOPT = "learned-noopt"
+    """The imitation (w/o Opt.) model (wired by the bench issue)."""
+
+
+PLANNERS = tuple(k.value for k in PlannerKind)
+"""The planner names, for checks that must not import the planners (the bench's config)."""
+
+
 class Latency(str, enum.Enum):
     """How a plan call's latency enters the closed loop (``sim.latency``, ``e2eplan fly --latency``;
     DESIGN §9). The rule of each is in :mod:`e2eplan.sim.loop`."""

@@ -1,7 +1,7 @@
 """The receding-horizon loop: one closed-loop episode, ``fly(world, planner, seed, settings) -> Rollout``.
 
 An episode (DESIGN §9) starts at rest at a seeded random point of a map edge, facing the goal at
-the opposite edge (the expert's :func:`~e2eplan.expert.planner.episode_endpoints`), and runs
+the opposite edge (the expert's rule, :func:`~e2eplan.episodes.edge_endpoints`), and runs
 physics steps at ``physics_rate`` until the body's centre is within ``goal_tolerance`` of the
 goal (**reached**), the body's sphere touches an obstacle, the ground or the ceiling
 (**collision**, exact signed distance < ``body_radius``, checked every physics step), no plan has
@@ -60,9 +60,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from e2eplan.episodes import edge_endpoints
 from e2eplan.expert.config import RecordExpertsConfig
-from e2eplan.expert.grid import OccupancyGrid, free_threshold
-from e2eplan.expert.planner import PlannerSettings, episode_endpoints
+from e2eplan.expert.grid import free_threshold
+from e2eplan.expert.planner import PlannerSettings
 from e2eplan.frames import flatness_quaternion, heading_of, yaw_quaternion
 from e2eplan.geometry import World
 from e2eplan.render.camera import Camera, augment_depth
@@ -106,10 +107,9 @@ def episode_rng(base_seed: int, seed: int, stream: int) -> np.random.Generator:
 def endpoints(world: World, seed: int, settings: FlySettings) -> tuple[np.ndarray, np.ndarray]:
     """Start and goal (3,) of episode ``seed``: the expert's rule (a random edge, the opposite edge)."""
     e, st = settings.endpoints, settings.planner
-    # episode_endpoints reads only the grid's resolution and clearance threshold
-    grid = OccupancyGrid(occ=np.zeros((1, 1, 1), bool), resolution=e.resolution,
-                         threshold=free_threshold(st.drone_radius, e.resolution, e.grid_margin), origin=np.zeros(3))
-    return episode_endpoints(world, grid, e, episode_rng(settings.sim.seed, seed, 0))
+    threshold = free_threshold(st.drone_radius, e.resolution, e.grid_margin)  # the expert grid's
+    return edge_endpoints(world.size, e.edge_offset, e.start_height, threshold, e.resolution,
+                          episode_rng(settings.sim.seed, seed, 0))
 
 
 def latency_steps(ms: float, physics_rate: float) -> int:

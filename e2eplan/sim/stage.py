@@ -9,13 +9,17 @@ import dataclasses
 import math
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from e2eplan.config import Params, stage_config
+from e2eplan.configlib import stage_config
 from e2eplan.errors import ConfigError, E2eplanError
 from e2eplan.sim.config import LATENCIES, Latency
 from e2eplan.sim.loop import fly, fly_settings
 from e2eplan.sim.planners.base import PLANNERS, Planner, PlannerKind
 from e2eplan.world.io import WorldRecord, read_worlds
+
+if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
+    from e2eplan.config import Params
 
 
 def find_world(worlds: str | os.PathLike, name: str) -> WorldRecord:

@@ -24,6 +24,7 @@ import torch
 from e2eplan.artifacts import open_artifact
 from e2eplan.errors import ArtifactError
 from e2eplan.expert.io import SPLIT_CODES
+from e2eplan.frames import planning_yaw  # noqa: F401  (re-exported: one copy, in e2eplan.frames)
 from e2eplan.geometry import World
 from e2eplan.geometry.sdf_torch import pad_worlds
 from e2eplan.primitives.io import PrimitiveLibrary
@@ -33,23 +34,7 @@ from e2eplan.train.config import Unseen
 from e2eplan.world.io import WORLDS_SCHEMA, read_worlds
 
 
-# --------------------------------------------------------------------------- frames
-
-
-def planning_yaw(quaternion_xyzw: np.ndarray) -> np.ndarray:
-    """Start yaw ψ (S,) of the planning frame from the dataset's flatness attitude (S, 4) x y z w.
-
-    :func:`e2eplan.frames.flatness_quaternion` builds y_b = normalise(z_b × x_c) from the heading
-    x_c = (cos ψ, sin ψ, 0), so x_c is the horizontal unit vector orthogonal to y_b:
-    ±(y_b,y, −y_b,x, 0), the sign that makes it agree with x_b.
-    """
-    from e2eplan.frames import quaternion_to_rotation
-
-    R = quaternion_to_rotation(np.asarray(quaternion_xyzw, dtype=np.float64))
-    x_b, y_b = R[..., :, 0], R[..., :, 1]
-    hx, hy = y_b[..., 1], -y_b[..., 0]
-    sign = np.where(hx * x_b[..., 0] + hy * x_b[..., 1] >= 0, 1.0, -1.0)
-    return np.arctan2(sign * hy, sign * hx)
+# --------------------------------------------------------------------------- the obstacles near a sample
 
 
 def region_radius(primitives: np.ndarray, max_offset: float, h_max: float, drone_radius: float) -> float:

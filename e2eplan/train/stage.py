@@ -17,11 +17,12 @@ import os
 import shutil
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
-from e2eplan.config import Params, stage_config
+from e2eplan.configlib import stage_config
 from e2eplan.errors import ArtifactError
 from e2eplan.model.config import Architecture, InputNorm
 from e2eplan.model.network import PlannerNet
@@ -31,6 +32,9 @@ from e2eplan.train.checkpoint import load_network, write_model
 from e2eplan.train.config import Mode, TrainConfig, Unseen
 from e2eplan.train.live import LiveLog
 from e2eplan.train.loop import Objective, Trainer, distributed_context, evaluate
+
+if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
+    from e2eplan.config import Params
 
 log = logging.getLogger(__name__)
 

@@ -4,15 +4,19 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from e2eplan.artifacts import write_artifact
-from e2eplan.config import Params, stage_config
+from e2eplan.configlib import stage_config
 from e2eplan.parallel import run_shards
 from e2eplan.world.config import GenWorldsConfig
 from e2eplan.world.generate import assign_splits, generate_world, world_names
 from e2eplan.world.io import WORLDS_SCHEMA, write_world
+
+if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
+    from e2eplan.config import Params
 
 
 def _generate_shard(args: tuple[GenWorldsConfig, list[int]]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:

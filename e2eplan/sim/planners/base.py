@@ -11,7 +11,6 @@ Frames: everything the loop hands over and takes back is in the world frame; the
 
 from __future__ import annotations
 
-import enum
 import time
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
@@ -19,21 +18,10 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from e2eplan.frames import vectors_world_to_planning, world_to_planning, yaw_rotation
+from e2eplan.sim.config import PLANNERS, PlannerKind  # noqa: F401  (re-exported)
 from e2eplan.traj import poly
 
 
-class PlannerKind(str, enum.Enum):
-    """Which planner ``e2eplan fly --planner`` flies (parses straight from the flag)."""
-
-    CLASSICAL = "classical"
-    """Occupancy map fused from the depth images, then the expert's search, corridor and MINCO."""
-    LEARNED = "learned"
-    """The joint (w/ Opt.) model (wired by the bench issue)."""
-    LEARNED_NOOPT = "learned-noopt"
-    """The imitation (w/o Opt.) model (wired by the bench issue)."""
-
-
-PLANNERS = tuple(k.value for k in PlannerKind)
 
 
 @dataclass(frozen=True)
