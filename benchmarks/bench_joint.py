@@ -1,7 +1,7 @@
 """Joint training throughput (samples/s) by part, an older revision against the current code.
 
     python benchmarks/bench_joint.py [--data /work/run_default] [--params FILE] [--baseline REV]
-        [--rounds 6] [--steps 8] [--warmup 2] [--batch B]
+        [--rounds 6] [--steps 8] [--warmup 2] [--batch B] [--fused-adam]
 
 What runs: the real joint step, :meth:`e2eplan.train.loop.Trainer.train_epoch` with the
 :class:`~e2eplan.train.loop.Objective` of ``--mode joint`` and the layer built as the train stage
@@ -19,6 +19,10 @@ the two workers load the same data and model, warm up (numba compilation, ``--wa
 then run their rounds alternately (old, new, new, old, ...), so the load of this shared machine
 hits both alike. Both train from the same state with the same seed and batches: their per-step
 losses are compared (they differ only by round-off when the results are unchanged).
+
+``--fused-adam`` adds a third worker, the current code with ``AdamW(fused=True)`` in place of the
+loop's AdamW (a change to e2eplan/train/loop.py this script only measures; its parameters then
+differ from the loop's by float32 round-off).
 
 Per step (p50 over the timed steps): ``step`` the whole step (batch, forward, backward, clip,
 Adam); ``network`` the PlannerNet forward; ``layer`` the CubeTrajectoryLayer forward, split into
@@ -247,6 +251,10 @@ def worker(args) -> None:
     run(10_000, args.warmup)
     net.load_state_dict(state)
     trainer = Trainer(net, Mode.JOINT, cfg, objective, distributed_context("cpu"))  # fresh Adam and schedule
+    if args.fused_adam:  # the loop's AdamW and schedule, with torch's fused CPU kernel
+        sch = trainer.schedule
+        trainer.opt = torch.optim.AdamW(net.parameters(), lr=sch.lr, weight_decay=cfg.weight_decay, fused=True)
+        trainer.sched = torch.optim.lr_scheduler.CosineAnnealingLR(trainer.opt, T_max=sch.epochs, eta_min=sch.lr / 20)
     print(json.dumps({"ready": True, "train_samples": len(train), "batch": batch}), flush=True)
     for line in sys.stdin:
         cmd = json.loads(line)
@@ -273,10 +281,13 @@ def extract(rev: str, scratch: Path) -> Path:
 
 
 class Worker:
-    def __init__(self, name: str, pythonpath: Path, args, data: Path, params: str | None) -> None:
+    def __init__(self, name: str, pythonpath: Path, args, data: Path, params: str | None,
+                 fused_adam: bool = False) -> None:
         self.name = name
         cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--data", str(data),
                "--threads", str(args.threads), "--warmup", str(args.warmup), "--batch", str(args.batch)]
+        if fused_adam:
+            cmd.append("--fused-adam")
         if params:
             cmd += ["--params", params]
         env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(pythonpath), os.environ.get("PYTHONPATH", "")])}
@@ -339,6 +350,9 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2, help="torch threads (numba uses NUMBA_NUM_THREADS, default all cores)")
     ap.add_argument("--scratch", default="/tmp/bench_joint", help="scratch folder (tiny data, extracted revisions)")
     ap.add_argument("--json", default=None, help="also write the results here")
+    ap.add_argument("--fused-adam", action="store_true",
+                    help="add a worker 'new+fused-adam': the current code with AdamW(fused=True) "
+                         "instead of the loop's AdamW (what that change to the loop would give)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
@@ -359,6 +373,8 @@ def main() -> None:
     if args.baseline:
         variants.insert(0, (f"old ({args.baseline})", extract(args.baseline, scratch)))
     workers = [Worker(name, path, args, data, params) for name, path in variants]
+    if args.fused_adam:
+        workers.append(Worker("new+fused-adam", ROOT, args, data, params, fused_adam=True))
     try:
         for w in workers:
             print(f"{w.name}: ready, {w.info['train_samples']} train samples, batch {w.info['batch']}", flush=True)
@@ -381,14 +397,16 @@ def main() -> None:
     for name, s in results.items():
         rounds = " ".join(f"{v:.0f}" for v in s["per_round"])
         print(f"{name}: {s['samples_per_s']:.1f} samples/s (rounds: {rounds}); converged share {s['converged']}")
-    if len(workers) == 2:
-        import numpy as np
+    import numpy as np
 
-        a, b = (np.asarray(results[w.name]["losses"]) for w in workers)
+    ref = workers[0]
+    for w in workers[1:]:
+        a, b = (np.asarray(results[v.name]["losses"]) for v in (ref, w))
         rel = np.abs(a - b) / np.maximum(np.abs(a), 1e-12)
-        print(f"speed-up {results['new']['samples_per_s'] / results[workers[0].name]['samples_per_s']:.2f}x; "
-              f"per-step losses: max relative difference {rel.max():.2e} over {len(a)} steps "
-              f"(first steps old {a[:3].round(6).tolist()} new {b[:3].round(6).tolist()})")
+        p50 = results[ref.name]["p50_ms"]["step"] / results[w.name]["p50_ms"]["step"]
+        print(f"{w.name} against {ref.name}: {results[w.name]['samples_per_s'] / results[ref.name]['samples_per_s']:.2f}x "
+              f"samples/s, {p50:.2f}x by the p50 step; per-step losses: max relative difference {rel.max():.2e} over "
+              f"{len(a)} steps (first steps {a[:3].round(6).tolist()} and {b[:3].round(6).tolist()})")
     if args.json:
         Path(args.json).write_text(json.dumps({"load_after": uptime(), **results}, indent=1))
 

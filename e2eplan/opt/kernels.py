@@ -9,6 +9,12 @@ roles of the samples come from :mod:`e2eplan.opt.penalties` (their scalar twins)
 bodies as the numpy reference (:mod:`e2eplan.opt.objective`) and the torch objective
 (:mod:`e2eplan.opt.objective_torch`); the tests hold the three equal.
 
+The differentiable layer's CPU path uses the same objective for its implicit derivative:
+:func:`param_grad` (∂J/∂φ, φ = head, tail, cube centres and half extents) and
+:func:`param_grad_jvp` (its exact derivative along a direction in x, the mixed second
+derivative), driven by :func:`finish_batch` and :func:`implicit_vjp_batch`; :func:`energy_batch`
+is the trajectory energy with its gradient. Held equal to torch autograd by tests/opt.
+
 Decision vector x (n,) = [q (N−1, 3) row-major, τ (N,)], T = duration_floor + T(τ).
 Status codes: :class:`~e2eplan.opt.constants.Status`.
 """

@@ -16,6 +16,12 @@
    φ = (centers, half, head, tail). Never by unrolling. Samples that did not converge get a zero
    gradient and ``info.converged = False``. ``backward="unroll"`` instead differentiates
    through ``unroll_iterations`` damped Newton iterations from the warm start (for comparison).
+   On the CPU the torch objective is not evaluated at all: J, the energy and the dense check at
+   x* come from one compiled call (:func:`e2eplan.opt.kernels.finish_batch`) and the backward is
+   compiled too (:class:`_NumbaImplicit`: v = (H + εI)⁻¹ ∂L/∂x*, then the exact mixed
+   derivative ∂/∂φ [vᵀ∇ₓJ] by :func:`e2eplan.opt.kernels.param_grad_jvp`), the same numbers as
+   the autograd graph of :func:`~e2eplan.opt.implicit.implicit_output` up to round-off, at a
+   fraction of its time (benchmarks/bench_joint.py). :func:`trajectory_energy` likewise.
 
 Well-posedness (DESIGN §8): the waypoints are weakly tied to their cube centres
 (``tie_weight``), durations have a floor (``options.duration_floor``) and the Hessian is damped
@@ -71,7 +77,8 @@ class _NumbaSolution:
 class _NumbaImplicit(torch.autograd.Function):
     """x* with the implicit derivative of :func:`e2eplan.opt.implicit.implicit_output`, its
     backward compiled (:func:`e2eplan.opt.kernels.implicit_vjp_batch`): no autograd graph of
-    the objective, the same gradient (the mixed derivative by hand, exact)."""
+    the objective, the same gradient (the mixed derivative by hand, exact). Differentiable once
+    (a second derivative through the layer needs ``solver="torch"``)."""
 
     @staticmethod
     def forward(ctx, x, head, tail, centers, half, sol, ok):
@@ -79,6 +86,7 @@ class _NumbaImplicit(torch.autograd.Function):
         return x.detach().clone()
 
     @staticmethod
+    @torch.autograd.function.once_differentiable
     def backward(ctx, grad_x):
         from e2eplan.opt import kernels
 
