@@ -21,10 +21,12 @@ Order of one ``plan`` call, each step timed into ``latency_ms``:
    J = energy + ρΣT does not ask a candidate to reach the goal, and a library corridor that passes
    the goal by is often cheaper than stopping on it: in val-world flights the vehicle then circled
    the goal for a minute); else the lowest-cost candidate that converged, is feasible and passed the gate. When
-   none did and ``fallback_k`` > 0, the network's next ``fallback_k`` primitives (its corridor head
-   ran on them in step 2, one batch) are optimised and gated in one more batch first: the network's
-   own ranking, further down, instead of braking while a usable corridor is ranked 6th.
-   ``latency_ms`` adds both batches to *optimisation* and *gate* (the gate's image setup included).
+   none did and ``fallback_k`` > 0, the network's next primitives (its corridor head ran on them
+   in step 2, one batch) are optimised and gated ``top_k`` at a time, in the network's ranking,
+   until a batch holds one that flies or ``fallback_k`` are spent: the network's own ranking,
+   further down, instead of braking while a usable corridor is ranked 6th, and no more solves
+   than it takes. ``latency_ms`` adds every batch to *optimisation* and *gate* (the gate's image
+   setup included).
 
 Boundary states (DESIGN §8): head (0, v, a) in the planning frame, tail (last cube centre, 0, 0)
 (the goal for the arrival corridor). Never NaN: when no candidate is usable the result has
@@ -59,15 +61,24 @@ REASONS = ("", "not_converged", "gate", "invalid_state")
 """Why a plan is not ok ('' when it is)."""
 
 
+INFERENCE_TOL = 3.0e-4
+"""Stopping tolerance of inference and validation: converged when ‖∇J‖∞ ≤ tol·max(1, |J|) or J fell
+by less than tol·max(1, |J|) over ``past`` iterations. Measured on 200 val images of the default
+pipeline's joint model (top-5 + fallback): against the solver's default 1e-5, the median iterations
+per candidate fall from 68 to 36 while the share of plans that fly (0.960), the share of usable
+candidates (0.798 → 0.799), the mean cost of the chosen plan (52.38 → 52.29) and the dense
+violations (98.1 % ≤ 1 cm, all ≤ 2 cm) stay; the feasibility test after the solve is unchanged."""
+
+
 def inference_options() -> SolverOptions:
     """Solver options of inference and validation: the layer's objective (so the network plans at
-    test time with the penalties it was trained through), with the solver's default stopping test
-    (‖∇J‖∞ ≤ 1e-5·max(1, |J|), ≤ 300 iterations) instead of the layer's tight 1e-7 that only the
-    implicit derivative needs."""
+    test time with the penalties it was trained through), stopping at :data:`INFERENCE_TOL`
+    (≤ 300 iterations) instead of the layer's tight 1e-7 that only the implicit derivative needs."""
     from e2eplan.opt.layer import default_layer_options
 
     base = SolverOptions()
-    return dataclasses.replace(default_layer_options(), grad_tol=base.grad_tol, rel_cost_tol=base.rel_cost_tol, max_iterations=base.max_iterations)
+    return dataclasses.replace(default_layer_options(), grad_tol=INFERENCE_TOL, rel_cost_tol=INFERENCE_TOL,
+                               max_iterations=base.max_iterations)
 
 
 def check_depth(depth, shape: tuple[int, int]) -> np.ndarray:
@@ -259,12 +270,15 @@ class LearnedPlanner:
             rest = (prim[first:], centers[first:], half[first:])
             prim, centers, half, tail = self._with_arrival(prim[:first], centers[:first], half[:first], state[2])
             sol, ms = self._solve_and_gate(head, tail, centers, half, R, t_cam)
-            if not (sol[4] & sol[6]).any() and rest[0].size:  # nothing of the top-k flies: the next primitives, one more batch
-                tail2 = np.zeros((rest[0].size, 3, 3))
-                tail2[:, 0] = rest[1][:, -1]
-                sol2, ms2 = self._solve_and_gate(head, tail2, rest[1], rest[2], R, t_cam)
+            for lo in range(0, rest[0].size, self.top_k):  # nothing flies yet: the next top_k primitives, one batch each
+                if (sol[4] & sol[6]).any():
+                    break
+                p2, c2, h2 = (x[lo:lo + self.top_k] for x in rest)
+                tail2 = np.zeros((p2.size, 3, 3))
+                tail2[:, 0] = c2[:, -1]
+                sol2, ms2 = self._solve_and_gate(head, tail2, c2, h2, R, t_cam)
                 sol = tuple(np.concatenate([x, y]) for x, y in zip(sol, sol2))
-                prim, centers, half = np.concatenate([prim, rest[0]]), np.concatenate([centers, rest[1]]), np.concatenate([half, rest[2]])
+                prim, centers, half = np.concatenate([prim, p2]), np.concatenate([centers, c2]), np.concatenate([half, h2])
                 ms = [x + y for x, y in zip(ms, ms2)]
         else:
             t_opt = time.perf_counter()

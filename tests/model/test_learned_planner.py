@@ -197,16 +197,26 @@ def test_the_real_gate_refuses_every_corridor_through_a_wall_and_passes_open_spa
     assert p[0] + 0.25 <= 3.0 + 1e-9
 
 
-def test_the_fallback_batch_flies_a_lower_ranked_corridor_only_when_the_top_k_all_fail():
+def test_the_fallback_batches_fly_a_lower_ranked_corridor_only_when_everything_ranked_above_failed():
     depth = np.full((ARCH.height, ARCH.width), 20.0, np.float32)
     state = (np.array([1.0, 0, 0]), np.zeros(3), np.array([8.0, 0, 0]))
     ranked = LearnedPlanner(make_net(), top_k=5).plan(depth, *state).candidates  # the network's full ranking (K = 5)
-    gate = FakeGate({3})  # batch 1 = the top 2 (rows 0, 1), batch 2 = ranks 3..5 (rows 2, 3, 4): only rank 4 is safe
+    # batches of top_k = 2 in rank order: rows 0, 1 (the top 2), rows 2, 3, row 4; only rank 4 (row 3) is safe
+    gate = FakeGate({3})
     out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate).plan(depth, *state)
-    assert out.ok and out.primitive == int(ranked[3]) and len(out.candidates) == 5
-    assert out.candidates.tolist() == ranked.tolist() and out.gate_safe.tolist() == [False, False, False, True, False]
-    assert len(gate.calls) == 2 and gate.images == 1
+    assert out.ok and out.primitive == int(ranked[3]) and len(out.candidates) == 4  # the last batch was never solved
+    assert out.candidates.tolist() == ranked[:4].tolist() and out.gate_safe.tolist() == [False, False, False, True]
+    assert [c[0][0] for c in gate.calls] == [2, 2] and gate.images == 1
     assert set(out.latency_ms) == LATENCY_KEYS and out.latency_ms["total"] >= out.latency_ms["optimisation"] + out.latency_ms["gate"]
+    # only the 5th flies: three batches, every primitive tried
+    gate = FakeGate({4})
+    out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate).plan(depth, *state)
+    assert out.ok and out.primitive == int(ranked[4]) and out.candidates.tolist() == ranked.tolist()
+    assert [c[0][0] for c in gate.calls] == [2, 2, 1]
+    # nothing flies: fallback_k primitives tried, then no more
+    gate = FakeGate(set())
+    out = LearnedPlanner(make_net(), top_k=2, fallback_k=2, gate=gate).plan(depth, *state)
+    assert not out.ok and out.reason == "gate" and out.candidates.tolist() == ranked[:4].tolist()
     # a top-k candidate that flies: no second batch
     gate = FakeGate({1})
     out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate).plan(depth, *state)
