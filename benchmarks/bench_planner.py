@@ -5,7 +5,7 @@
         [--backend torch|onnxruntime|both] [--onnx-options] [--no-throughput] [--top-k 5 --fallback-k 15]
 
 Latency (a subprocess with torch, numba, BLAS and ONNX Runtime on 1 thread): ``LearnedPlanner.plan``
-on val depth images of the dataset with their states, after a warm-up, each image planned by every
+on the dataset's test depth images (``--split``, default test) with their states, after a warm-up, each image planned by every
 ``--backend`` in turn (so both see the same machine load); p50 / p90 of every part of
 ``latency_ms`` (preprocess, network: encoder, logits, top-k corridors; optimisation:
 ``plan_in_cubes_batch`` of the k corridors; gate; selection; total: depth in → trajectory out),
@@ -60,7 +60,9 @@ def _latency(args) -> dict:
     from e2eplan.render.dataset_io import read_dataset
 
     ds = read_dataset(args.dataset)
-    rows = np.flatnonzero(ds.split == 1)[: args.plans]
+    from e2eplan.world.io import SPLITS
+
+    rows = np.flatnonzero(ds.split == SPLITS.index(args.split))[: args.plans]
     out = {"plans": len(rows), "backends": _backends(args)}
     for name, k, opt, fallback in (("top1", 1, True, 0), ("top3", 3, True, 0), ("bench", args.top_k, True, args.fallback_k),
                                    ("spline", 1, False, 0)):
@@ -275,6 +277,7 @@ def main() -> None:
     ap.add_argument("--dataset", required=True)
     ap.add_argument("--worlds", required=True)
     ap.add_argument("--plans", type=int, default=300)
+    ap.add_argument("--split", choices=("train", "val", "test"), default="test", help="which images (never tune on test: use val while tuning)")
     ap.add_argument("--steps", type=int, default=6)
     ap.add_argument("--top-k", type=int, default=5, help="the 'bench' row's top_k (the default preset's bench.top_k)")
     ap.add_argument("--fallback-k", type=int, default=15, help="the 'bench' row's fallback_k (the default preset's bench.fallback_k)")
@@ -299,7 +302,7 @@ def main() -> None:
             sys.exit(proc.stderr)
         results[part] = json.loads(proc.stdout.strip().splitlines()[-1])
     lat = results["latency"]
-    print(f"planner latency, batch 1, one core, {lat['plans']} val images (ms, p50 / p90):")
+    print(f"planner latency, batch 1, one core, {lat['plans']} {args.split} images (ms, p50 / p90):")
     print(f"  (bench = the bench's setting: top-{args.top_k}, fallback {args.fallback_k}, the depth gate; every row has the gate)")
     for name in ("top1", "top3", "bench", "spline"):
         for b, r in lat[name].items():

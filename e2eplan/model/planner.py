@@ -179,12 +179,13 @@ class LearnedPlanner:
 
     def __init__(self, net: PlannerNet, *, top_k: int = 3, optimize: bool = True, pieces: int = 4, lam: int = 5,
                  limits: Limits | None = None, rho: float = DEFAULT_RHO, options: SolverOptions | None = None,
-                 horizon: float = 8.0, gate=None, arrival: bool = True, fallback_k: int = 0, backend: str | None = None) -> None:
+                 horizon: float = 8.0, gate=None, arrival: bool = True, fallback_k: int = 0, backend: str | None = None,
+                 screen_fallback: bool = True) -> None:
         if isinstance(top_k, bool) or not isinstance(top_k, numbers.Integral) or top_k < 1:
             raise ValueError(f"top_k must be an integer >= 1, got {top_k!r}")
         if isinstance(fallback_k, bool) or not isinstance(fallback_k, numbers.Integral) or fallback_k < 0:
             raise ValueError(f"fallback_k must be an integer >= 0, got {fallback_k!r}")
-        for name, flag in (("optimize", optimize), ("arrival", arrival)):
+        for name, flag in (("optimize", optimize), ("arrival", arrival), ("screen_fallback", screen_fallback)):
             if not isinstance(flag, (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {flag!r}")
         if pieces * lam != net.arch.n_points:
@@ -200,6 +201,7 @@ class LearnedPlanner:
             self._ort = OrtMirror(self.net)
         self.top_k, self.optimize, self.arrival = int(top_k), bool(optimize), bool(arrival)
         self.fallback_k = int(fallback_k)
+        self.screen_fallback = bool(screen_fallback)
         self.pieces, self.lam = int(pieces), int(lam)
         self.limits = Limits() if limits is None else limits
         self.rho = float(rho)
@@ -268,6 +270,8 @@ class LearnedPlanner:
         if self.optimize:
             first = min(self.top_k, len(prim))
             rest = (prim[first:], centers[first:], half[first:])
+            if rest[0].size and self.gate is not None and self.screen_fallback:  # drop the corridors the image blocks
+                rest = self._unblocked(rest, R, t_cam)
             prim, centers, half, tail = self._with_arrival(prim[:first], centers[:first], half[:first], state[2])
             sol, ms = self._solve_and_gate(head, tail, centers, half, R, t_cam)
             for lo in range(0, rest[0].size, self.top_k):  # nothing flies yet: the next top_k primitives, one batch each
@@ -311,6 +315,16 @@ class LearnedPlanner:
         out.latency_ms = {"preprocess": 1e3 * (t1 - t0), "network": 1e3 * (t2 - t1), "optimisation": ms[0], "gate": ms[1],
                           "selection": max(total - 1e3 * (t2 - t0) - ms[0] - ms[1], 0.0), "total": total}
         return out
+
+    def _unblocked(self, rest, R, t_cam):
+        """The fallback's corridors (primitives (m,), centres (m, Nλ, 3), half (m, Nλ)) less those
+        with a cube centre the depth image shows BLOCKED for the drone's sphere (the gate's own
+        rule, one look-up per centre), in the network's ranking."""
+        from e2eplan.model.gate import BLOCKED
+
+        p_optical = np.einsum("ij,knj->kni", R, rest[1]) + t_cam
+        keep = ~(self.gate.sample_status(p_optical) == BLOCKED).any(axis=1)
+        return tuple(x[keep] for x in rest)
 
     def _solve_and_gate(self, head, tail, centers, half, R, t_cam):
         """k corridors (centres (k, Nλ, 3), half (k, Nλ), tails (k, 3, 3)) from ``head`` in one batched
