@@ -43,27 +43,32 @@ from e2eplan.bench.config import BenchConfig  # noqa: E402
 from e2eplan.aggregate.config import AggregateConfig  # noqa: E402
 
 
+def _section(cls: type) -> Any:
+    """A field of :class:`Params` that holds the default ``cls`` section."""
+    return field(default_factory=cls)
+
+
 @dataclass
 class Params:
     """All sections of params.yaml."""
 
-    common: CommonConfig = field(default_factory=CommonConfig)
+    common: CommonConfig = _section(CommonConfig)
     """Settings several stages share."""
-    gen_worlds: GenWorldsConfig = field(default_factory=GenWorldsConfig)
+    gen_worlds: GenWorldsConfig = _section(GenWorldsConfig)
     """gen-worlds: random worlds of columns and rings."""
-    record_experts: RecordExpertsConfig = field(default_factory=RecordExpertsConfig)
+    record_experts: RecordExpertsConfig = _section(RecordExpertsConfig)
     """record-experts: the classical corridor planner run receding-horizon."""
-    build_primitives: BuildPrimitivesConfig = field(default_factory=BuildPrimitivesConfig)
+    build_primitives: BuildPrimitivesConfig = _section(BuildPrimitivesConfig)
     """build-primitives: the k-means motion-primitive library."""
-    render_dataset: RenderDatasetConfig = field(default_factory=RenderDatasetConfig)
+    render_dataset: RenderDatasetConfig = _section(RenderDatasetConfig)
     """render-dataset: depth images and labels."""
-    train: TrainConfig = field(default_factory=TrainConfig)
+    train: TrainConfig = _section(TrainConfig)
     """train: the planner network, imitation and joint modes."""
-    sim: SimConfig = field(default_factory=SimConfig)
+    sim: SimConfig = _section(SimConfig)
     """fly (and the benchmark's closed loop): quadrotor, controller, camera, rates, classical map."""
-    bench: BenchConfig = field(default_factory=BenchConfig)
+    bench: BenchConfig = _section(BenchConfig)
     """bench: the ablation on the test split and the closed-loop benchmark on the test worlds."""
-    aggregate: AggregateConfig = field(default_factory=AggregateConfig)
+    aggregate: AggregateConfig = _section(AggregateConfig)
     """aggregate: DAgger rounds, the learned model flown on the train worlds, labelled by the expert."""
 
 

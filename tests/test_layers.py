@@ -24,8 +24,10 @@ PACKAGE = Path(__file__).resolve().parent.parent / "e2eplan"
 LAYERS: list[tuple[str, ...]] = [
     # the version and the leaves everything may use: error types, the config field helper
     ("e2eplan", "e2eplan.errors", "e2eplan.fields"),
-    # generic machinery: HDF5 artifacts, the generic config loader, workers, file locks
-    ("e2eplan.artifacts", "e2eplan.configlib", "e2eplan.parallel", "e2eplan.lock"),
+    # generic machinery: HDF5 artifacts (hashes, schemas, output paths, reading and writing), the generic
+    # config loader, workers, file locks, the stage registry (it knows no stage; the CLI collects them)
+    ("e2eplan.hashing", "e2eplan.schemas", "e2eplan.outputs", "e2eplan.artifacts", "e2eplan.configlib", "e2eplan.parallel",
+     "e2eplan.lock", "e2eplan.registry"),
     # the maths core: trajectories (MINCO, flatness) and exact geometry need nothing of the package
     ("e2eplan.traj", "e2eplan.geometry"),
     # built on traj: planning frames and heading rules, the episode endpoint rule, the optimisation layer
@@ -58,10 +60,6 @@ LAYERS: list[tuple[str, ...]] = [
 
 ALLOWED: dict[tuple[str, str], str] = {
     # (importer, imported): the one-line reason it stays for now (issue "layers in order")
-    ("e2eplan.aggregate.stage", "e2eplan.config"):
-        "Params/stage_config from the aggregate; the fix (configlib + TYPE_CHECKING, as every other stage) awaits a tests/aggregate run",
-    ("e2eplan.bench.stage", "e2eplan.config"):
-        "Params/stage_config from the aggregate; the fix (configlib + TYPE_CHECKING, as every other stage) awaits a tests/bench run",
 }
 """Known upward edges kept for now, each with why; the test fails on any edge not listed and on
 a listed edge that is gone (remove it here)."""

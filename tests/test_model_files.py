@@ -284,6 +284,6 @@ def test_the_sim_planner_refuses_contradicting_settings(art):
 
     p = load_params(preset="tiny", overrides=[*SMALL, "common.pieces=5"])
     with pytest.raises(ConfigError, match=r"common\.pieces=5 contradicts the model .*model\.h5: it was trained with common\.pieces=4"):
-        learned_planner("learned", p, art / "model.h5")
+        learned_planner("learned", p.common, p.bench, art / "model.h5")
     p = load_params(preset="tiny", overrides=[*SMALL, "common.limits.v_max=2"])
-    assert learned_planner("learned", p, art / "model.h5", v_max=2.0).planner.limits.v_max == 2.0  # the bench's sweep
+    assert learned_planner("learned", p.common, p.bench, art / "model.h5", v_max=2.0).planner.limits.v_max == 2.0  # the bench's sweep

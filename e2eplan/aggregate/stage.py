@@ -27,12 +27,13 @@ import json
 import os
 from collections import Counter
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from e2eplan.aggregate.visit import Shard, ShardResult, fly_shard
-from e2eplan.artifacts import open_artifact, recorded_inputs, require_attr_match
-from e2eplan.config import Params, stage_config
+from e2eplan.artifacts import require_built_from, require_same_library
+from e2eplan.configlib import stage_config
 from e2eplan.errors import ArtifactError, ConfigError
 from e2eplan.expert.io import ExpertTable
 from e2eplan.parallel import episode_runs, run_shards
@@ -40,6 +41,9 @@ from e2eplan.primitives.io import PRIMITIVES_SCHEMA, PrimitiveLibrary, read_prim
 from e2eplan.render.dataset_io import NO_EXPERT_ROW
 from e2eplan.render.stage import sample_labels, write_samples
 from e2eplan.world.io import WORLDS_SCHEMA, WorldRecord, read_worlds
+
+if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
+    from e2eplan.config import Params
 
 MODE_OF_PLANNER = {"learned": "joint", "learned-noopt": "imitation"}
 """The training mode of the model each ``aggregate.planner`` flies (DESIGN §9)."""
@@ -69,29 +73,16 @@ def choose_worlds(records: list[WorldRecord], names: list[str] | tuple[str, ...]
     return chosen
 
 
-def _content_hash(path: str | os.PathLike, schema) -> str:
-    with open_artifact(path, schema) as f:
-        return str(f.attrs.get("content_sha256", ""))
-
-
 def check_model(params: Params, model: str | os.PathLike, lib: PrimitiveLibrary, worlds: str | os.PathLike) -> None:
     """Refuse a model that does not fly this library and these worlds (one line each)."""
     from e2eplan.train.checkpoint import load_trained
     from e2eplan.train.io import MODEL_SCHEMA
 
     net, mf, common = load_trained(model)
-    require_attr_match(model, "K (primitives of the model vs the library's)", lib.k, int(net.arch.k))
-    require_attr_match(model, "Nλ (points per primitive of the model vs the library's)", lib.n_points, int(net.arch.n_points))
-    if not np.allclose(net.primitives.numpy(), lib.primitives, atol=1e-5):
-        raise ArtifactError(f"{model}: trained with another primitive library than {lib.path} (the K = {lib.k} primitives differ)")
+    require_same_library(model, "the model", net.primitives.numpy(), lib.path, lib.primitives)
     lib.require_compatible(pieces=common.pieces, lam=common.lam, horizon=common.horizon)
-    inputs = recorded_inputs(model, MODEL_SCHEMA)
-    for key, path, schema, verb in (("primitives", lib.path, PRIMITIVES_SCHEMA, "with"), ("worlds", worlds, WORLDS_SCHEMA, "on")):
-        want = (inputs.get(key) or {}).get("content_sha256")
-        have = _content_hash(path, schema)
-        if want and want != have:
-            raise ArtifactError(f"{model}: trained {verb} another {key} file ({inputs[key].get('path', '?')}, content_sha256 "
-                                f"{want[:12]}), not {path} ({have[:12]})")
+    require_built_from(model, MODEL_SCHEMA, "primitives", lib.path, PRIMITIVES_SCHEMA, "trained with", required=False)
+    require_built_from(model, MODEL_SCHEMA, "worlds", worlds, WORLDS_SCHEMA, "trained on", required=False)
     want_mode = MODE_OF_PLANNER[params.aggregate.planner]
     if mf.mode != want_mode:
         raise ArtifactError(f"{model}: aggregate.planner {params.aggregate.planner!r} flies a {want_mode} model, this one was trained in {mf.mode} mode")

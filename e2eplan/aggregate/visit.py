@@ -123,7 +123,7 @@ def fly_shard(shard: Shard) -> ShardResult:
     world = World(shard.columns, shard.rings, shard.size)
     grid = build_grid(world, rx.resolution, st.drone_radius, rx.grid_margin)
     settings = fly_settings_for(params)
-    planner = StateRecorder(learned_planner(cfg.planner, params, shard.model))
+    planner = StateRecorder(learned_planner(cfg.planner, params.common, params.bench, shard.model))
     tables, failures = [], Counter()
     out = ShardResult(table=ExpertTable.empty(st.pieces, st.lam))
     for e, seed in zip(shard.episodes, shard.seeds):

@@ -125,7 +125,7 @@ def make_planner(task: EpisodeTask):
         return sim_planner(kind, p)
     from e2eplan.sim.planners.learned import learned_planner
 
-    return learned_planner(kind, p, task.model, v_max=task.speed_limit, rho=p.common.rho)
+    return learned_planner(kind, p.common, p.bench, task.model, v_max=task.speed_limit, rho=p.common.rho)
 
 
 _WARM: set[tuple[str, str | None]] = set()

@@ -24,11 +24,15 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from e2eplan.config import Params, stage_config
+from e2eplan.configlib import stage_config
 from e2eplan.errors import ArtifactError
+
+if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
+    from e2eplan.config import Params
 
 METRICS = "metrics.json"
 REPORT = "report.md"
@@ -63,25 +67,21 @@ def _model_info(path, what: str):
 
 def check_inputs(params: Params, worlds, dataset, primitives, model, baseline) -> Inputs:
     """Refuse inputs that do not belong together (ArtifactError, one line naming file and setting)."""
-    from e2eplan.artifacts import open_artifact, require_attr_match
+    from e2eplan.artifacts import open_artifact, require_attr_match, require_built_from, require_same_library
     from e2eplan.bench.ablation import split_test_rows
     from e2eplan.model.io import check_settings
     from e2eplan.expert.io import SPLIT_CODES
     from e2eplan.primitives.io import read_primitives
     from e2eplan.render.dataset_io import DATASET_SCHEMA
-    from e2eplan.world.io import content_hash, read_worlds
+    from e2eplan.world.io import WORLDS_SCHEMA, read_worlds
 
     with open_artifact(dataset, DATASET_SCHEMA) as f:
         k, n_points = int(f.attrs["k"]), int(f.attrs["n_points"])
         split = f["split"][()]
-        d_inputs = json.loads(f.attrs.get("inputs", "{}"))
     rows = split_test_rows(split, params.bench.max_test_samples)
     if rows.size == 0:
         raise ArtifactError(f"{dataset}: no test samples (split code {SPLIT_CODES['test']}); the ablation needs a test split")
-    want_w = (d_inputs.get("worlds") or {}).get("content_sha256")
-    have_w = content_hash(worlds)
-    if want_w and want_w != have_w:
-        raise ArtifactError(f"{worlds}: not the worlds the dataset {dataset} was rendered from (content hash {have_w[:12]}…, dataset names {want_w[:12]}…)")
+    require_built_from(dataset, DATASET_SCHEMA, "worlds", worlds, WORLDS_SCHEMA, "rendered from", required=False, named_by="dataset")
     test_worlds = [r.name for r in read_worlds(worlds) if r.split == "test"]
     if params.bench.episodes_per_world and not test_worlds:
         raise ArtifactError(f"{worlds}: no test worlds; the closed loop flies the test worlds")
@@ -94,8 +94,7 @@ def check_inputs(params: Params, worlds, dataset, primitives, model, baseline) -
             raise ArtifactError(f"{path}: {what} must be a model trained in {mode} mode, found a {found} model")
         require_attr_match(path, f"K of the {what} model against the dataset's", k, mk)
         require_attr_match(path, f"Nλ of the {what} model against the dataset's", n_points, mn)
-        if prims.shape != lib.primitives.shape or not np.allclose(prims, lib.primitives, atol=1e-5):
-            raise ArtifactError(f"{path}: the {what} model was trained with another primitive library than {primitives}")
+        require_same_library(path, f"the {what} model", prims, primitives, lib.primitives)
         check_settings(trained, params.common, path, allow=("limits.v_max", "rho"))  # the speed limit and ρ are the bench's
     return Inputs(test_rows=rows, test_worlds=test_worlds)
 

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from e2eplan.artifacts import open_artifact, recorded_inputs, require_attr_match, write_artifact, write_dataset
+from e2eplan.artifacts import open_artifact, require_attr_match, require_built_from, write_artifact, write_dataset
 from e2eplan.configlib import stage_config
 from e2eplan.errors import ArtifactError
 from e2eplan.expert.io import ExpertTable, read_experts
@@ -69,24 +69,6 @@ def sample_labels(table: ExpertTable, assignment: np.ndarray) -> dict[str, np.nd
 # --------------------------------------------------------------------------- input checks
 
 
-def _stored_hash(path: str | os.PathLike, schema) -> str:
-    with open_artifact(path, schema) as f:
-        return str(f.attrs.get("content_sha256", ""))
-
-
-def _require_built_from(path, schema, key: str, upstream, upstream_schema, verb: str) -> None:
-    """Refuse ``path`` unless its recorded input ``key`` has the content hash of ``upstream``."""
-    upstream_hash = _stored_hash(upstream, upstream_schema)
-    rec = recorded_inputs(path, schema).get(key)
-    if not rec or "content_sha256" not in rec:
-        raise ArtifactError(f"{path}: records no {key} input; cannot tell whether it was {verb} from {upstream}")
-    if rec["content_sha256"] != upstream_hash:
-        raise ArtifactError(
-            f"{path}: {verb} from another {key} file ({rec.get('path', '?')}, content_sha256 "
-            f"{rec['content_sha256'][:12]}), not {upstream} ({upstream_hash[:12]})"
-        )
-
-
 def check_inputs(
     params: Params,
     worlds: str | os.PathLike,
@@ -101,8 +83,8 @@ def check_inputs(
     from e2eplan.expert.io import EXPERTS_SCHEMA
     from e2eplan.primitives.io import PRIMITIVES_SCHEMA
 
-    _require_built_from(experts, EXPERTS_SCHEMA, "worlds", worlds, WORLDS_SCHEMA, "recorded")
-    _require_built_from(primitives, PRIMITIVES_SCHEMA, "experts", experts, EXPERTS_SCHEMA, "built")
+    require_built_from(experts, EXPERTS_SCHEMA, "worlds", worlds, WORLDS_SCHEMA, "recorded from")
+    require_built_from(primitives, PRIMITIVES_SCHEMA, "experts", experts, EXPERTS_SCHEMA, "built from")
     common = params.common
     nl = common.pieces * common.lam
     require_attr_match(experts, "Nλ (points per trajectory vs params pieces*lam)", nl, int(table.points.shape[1]))

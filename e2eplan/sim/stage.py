@@ -52,7 +52,7 @@ def make_planner(kind: str | PlannerKind, params: Params, model: str | os.PathLi
                            "the bench wires LearnedPlanner into e2eplan.sim.planners.learned.PlanningFramePlanner") from None
     from e2eplan.sim.planners.learned import learned_planner  # the bench's wiring: the model file alone suffices
 
-    return learned_planner(kind, params, model)
+    return learned_planner(kind, params.common, params.bench, model)
 
 
 def with_latency(params: Params, latency: str | Latency | None = None, latency_ms: float | None = None) -> Params:

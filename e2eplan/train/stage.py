@@ -20,21 +20,17 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from e2eplan.configlib import stage_config
 from e2eplan.errors import ArtifactError
 from e2eplan.model.config import Architecture, InputNorm
-from e2eplan.model.network import PlannerNet
 from e2eplan.primitives.io import read_primitives
-from e2eplan.train import data as tdata
-from e2eplan.train.checkpoint import load_network, write_model
 from e2eplan.train.config import Mode, TrainConfig, Unseen
-from e2eplan.train.live import LiveLog
-from e2eplan.train.loop import Objective, Trainer, distributed_context, evaluate
 
 if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
     from e2eplan.config import Params
+    from e2eplan.model.network import PlannerNet
+    from e2eplan.train import data as tdata
 
 log = logging.getLogger(__name__)
 
@@ -70,13 +66,14 @@ def build_architecture(params: Params, k: int, n_points: int) -> Architecture:
     return Architecture(network=params.train.network, norm=norm, k=k, n_points=n_points, height=c.camera.height, width=c.camera.width)
 
 
-def _check_init(net: PlannerNet, init: Path, k: int, n_points: int, camera, primitives: np.ndarray) -> None:
+def _check_init(net: PlannerNet, init: Path, k: int, n_points: int, camera, primitives: np.ndarray, library) -> None:
+    from e2eplan.artifacts import require_same_library
+
     a = net.arch
     for what, want, have in (("K", k, a.k), ("Nλ", n_points, a.n_points), ("image height", camera.height, a.height), ("image width", camera.width, a.width)):
         if want != have:
             raise ArtifactError(f"{init}: incompatible {what}: the dataset has {want}, the --init model {have}")
-    if not np.allclose(net.primitives.numpy(), primitives, atol=1e-5):
-        raise ArtifactError(f"{init}: the --init model was trained with another primitive library than {primitives.shape[0]} primitives given")
+    require_same_library(init, "the --init model", net.primitives.numpy(), library, primitives)
 
 
 def main(params: Params, dataset, primitives, worlds, mode: Mode | str, out: str | os.PathLike, *,
@@ -104,7 +101,15 @@ def main(params: Params, dataset, primitives, worlds, mode: Mode | str, out: str
 def _train(params: Params, dataset: str | os.PathLike, primitives: str | os.PathLike, worlds: str | os.PathLike, mode: Mode | str,
            out: str | os.PathLike, *, init: str | os.PathLike | None = None, live: str | os.PathLike | None = None,
            device: str | None = None, quiet: bool = False) -> Path:
-    """The training run behind :func:`main` (no lock)."""
+    """The training run behind :func:`main` (no lock; torch is imported here, not with the stage's declaration)."""
+    import torch
+
+    from e2eplan.model.network import PlannerNet
+    from e2eplan.train import data as tdata
+    from e2eplan.train.checkpoint import load_network, write_model
+    from e2eplan.train.live import LiveLog
+    from e2eplan.train.loop import Objective, Trainer, distributed_context, evaluate
+
     mode = Mode(mode)
     cfg: TrainConfig = params.train
     common = params.common
@@ -117,7 +122,7 @@ def _train(params: Params, dataset: str | os.PathLike, primitives: str | os.Path
     mask = tdata.primitive_mask(lib, common.camera, cfg.unseen_policy, cfg.fov_margin_deg, cfg.min_primitive_count)
     if init is not None:
         net, _ = load_network(init)
-        _check_init(net, Path(init), lib.k, lib.n_points, common.camera, lib.primitives)
+        _check_init(net, Path(init), lib.k, lib.n_points, common.camera, lib.primitives, primitives)
         net.primitive_mask.copy_(torch.as_tensor(mask))
         net.train()
     else:
@@ -196,6 +201,10 @@ def _train(params: Params, dataset: str | os.PathLike, primitives: str | os.Path
 
 def _subset(s: tdata.SampleSet, idx: np.ndarray) -> tdata.SampleSet:
     """The rows ``idx`` of a sample set (same types)."""
+    import torch
+
+    from e2eplan.train import data as tdata
+
     t = torch.as_tensor(idx, dtype=torch.long)
     return tdata.SampleSet(
         rows=s.rows[idx], depth_mm=s.depth_mm[t], velocity=s.velocity[t], acceleration=s.acceleration[t], goal=s.goal[t],

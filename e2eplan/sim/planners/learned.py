@@ -38,6 +38,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Protocol
 
 import numpy as np
 
@@ -258,20 +259,33 @@ def require_mode(kind: PlannerKind, mode: str, model: str | os.PathLike) -> None
         raise ArtifactError(f"{model}: planner {kind.value!r} flies a {want} model, this one was trained in {mode} mode")
 
 
-def learned_planner(kind: PlannerKind | str, params, model: str | os.PathLike | None, *,
+class LearnedSettings(Protocol):
+    """What the learned sim planners take from the run's configuration: the bench section
+    (``params.bench``) passes these, the sim reads no other stage's section."""
+
+    top_k: int
+    """Primitives optimised per call."""
+    fallback_k: int
+    """Primitives of the one more batch when none of the top-k flies (0: none)."""
+    noopt_optimize: bool
+    """Whether learned-noopt optimises its corridors too."""
+
+
+def learned_planner(kind: PlannerKind | str, common, settings: LearnedSettings, model: str | os.PathLike | None, *,
                     v_max: float | None = None, rho: float | None = None, gate: bool = True) -> LearnedSimPlanner:
     """The sim planner of ``kind`` (learned | learned-noopt) from a model file (``e2eplan fly``, bench):
-    ``v_max``, ``rho`` and ``gate`` as :func:`load_learned`; the adapter verifies with the model's gate."""
+    ``common`` the run's common section (the model's training settings are checked against it),
+    ``settings`` as :class:`LearnedSettings`; ``v_max``, ``rho`` and ``gate`` as :func:`load_learned`;
+    the adapter verifies with the model's gate."""
     kind = PlannerKind(kind)
     if kind not in MODE_OF_KIND:
         raise ConfigError(f"planner {kind.value!r} is not a learned planner")
     if model is None:
         raise ConfigError(f"planner {kind.value!r} needs --model model.h5")
-    b = params.bench
-    optimize = True if kind is PlannerKind.LEARNED else bool(b.noopt_optimize)
-    planner, mode, common = load_learned(model, top_k=b.top_k, optimize=optimize, v_max=v_max, rho=rho, gate=gate,
-                                         fallback_k=b.fallback_k)
+    optimize = True if kind is PlannerKind.LEARNED else bool(settings.noopt_optimize)
+    planner, mode, trained = load_learned(model, top_k=settings.top_k, optimize=optimize, v_max=v_max, rho=rho, gate=gate,
+                                          fallback_k=settings.fallback_k)
     require_mode(kind, mode, model)
     from e2eplan.model.io import check_settings  # run settings the model overrides: refused unless flown at a given v_max (and its ρ)
-    check_settings(common, params.common, model, allow=("limits.v_max", "rho") if v_max is not None else ("rho",) if rho is not None else ())
-    return LearnedSimPlanner(planner, kind.value, common.horizon)
+    check_settings(trained, common, model, allow=("limits.v_max", "rho") if v_max is not None else ("rho",) if rho is not None else ())
+    return LearnedSimPlanner(planner, kind.value, trained.horizon)
