@@ -17,7 +17,7 @@ import h5py
 import numpy as np
 import pytest
 
-from test_model_files import SMALL, WEIGHT, _rehash, art  # noqa: F401  (the module's tiny artifacts)
+from tests.test_model_files import SMALL, WEIGHT, _rehash, art  # noqa: F401  (the module's tiny artifacts)
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "DVC_NO_ANALYTICS": "1", "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)}
@@ -281,9 +281,8 @@ def test_the_rollout_value_check_covers_each_episode_group(flight, tmp_path):
 
 
 def test_inspect_catches_a_nan_position_inside_rollouts_h5(flight, tmp_path):
-    from e2eplan.artifacts import describe_file
-
     import e2eplan.bench.io  # noqa: F401  (registers the schema)
+    from e2eplan.artifacts import describe_file
 
     info = describe_file(_rollouts_with_nan_position(flight, tmp_path / "rollouts.h5"))
     assert info["valid"] is False and "episodes/00000/position has non-finite values" in info["problems"], info["problems"]

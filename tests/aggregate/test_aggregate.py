@@ -12,16 +12,21 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import agg_params, write_model
 from e2eplan.aggregate import stage
 from e2eplan.aggregate.visit import StateRecorder, fly_shard
 from e2eplan.errors import ArtifactError, ConfigError
 from e2eplan.expert.verify import verify_trajectory
-from e2eplan.frames import flatness_quaternion, normalise_end_distance, vectors_world_to_planning, world_to_planning
+from e2eplan.frames import (
+    flatness_quaternion,
+    normalise_end_distance,
+    vectors_world_to_planning,
+    world_to_planning,
+)
 from e2eplan.primitives.io import read_primitives
 from e2eplan.render.dataset_io import NO_EXPERT_ROW, read_dataset
 from e2eplan.train.data import planning_yaw
 from e2eplan.world.io import read_worlds
+from tests.aggregate.agg_cases import agg_params, write_model
 
 
 def _train_world(worlds):
@@ -129,7 +134,7 @@ def test_val_and_test_worlds_are_refused_and_nothing_written(agg_data, tmp_path)
 
 
 def test_a_model_of_another_library_is_refused_and_nothing_written(agg_data, tmp_path):
-    from render_synthetic import make_primitives
+    from tests.support.render_synthetic import make_primitives
 
     d = agg_data
     out = tmp_path / "agg.h5"

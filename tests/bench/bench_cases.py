@@ -2,16 +2,11 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
+import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "render"))
-
-import numpy as np  # noqa: E402
-from render_synthetic import TRAIN_OVERRIDES, params  # noqa: E402
-
-from e2eplan.geometry import World  # noqa: E402
-from e2eplan.sim.loop import Rollout  # noqa: E402
+from e2eplan.geometry import World
+from e2eplan.sim.loop import Rollout
+from tests.support.render_synthetic import train_params
 
 BENCH_OVERRIDES = (
     "bench.episodes_per_world=1", "bench.sweep_episodes_per_world=1", "bench.speed_limits=[2.0,4.0]",
@@ -22,7 +17,7 @@ planner to calibrate its fixed latency."""
 
 
 def bench_params(*overrides: str):
-    return params(*TRAIN_OVERRIDES, *BENCH_OVERRIDES, "build_primitives.k=3", *overrides)
+    return train_params(*BENCH_OVERRIDES, "build_primitives.k=3", *overrides)
 
 
 COLUMN = World(np.array([[10.0, 10.0, 0.5, 6.0]]), np.zeros((0, 6)), np.array([20.0, 20.0, 6.0]))

@@ -6,10 +6,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from bench_cases import COLUMN, FAR, NEAR, make_rollout
 
 from e2eplan.bench.ablation import cubes_safe, cubes_valid
-from e2eplan.bench.attribution import END_CAUSES, attribute, attribute_end, takeover_times
+from e2eplan.bench.attribution import (
+    END_CAUSES,
+    attribute,
+    attribute_end,
+    takeover_times,
+)
+from tests.bench.bench_cases import COLUMN, FAR, NEAR, make_rollout
 
 KW = dict(margin=0.25, near_miss=0.25, replan_period_ms=200.0, leave_tol=0.02)
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import h5py
 import numpy as np
 import pytest
-from bench_cases import bench_params
 
 from e2eplan.errors import ArtifactError, ConfigError
 from e2eplan.world.io import read_worlds
+from tests.bench.bench_cases import bench_params
 
 
 def _test_world(worlds):

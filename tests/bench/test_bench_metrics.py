@@ -9,8 +9,6 @@ import math
 import numpy as np
 import pytest
 
-from bench_cases import COLUMN, FAR, NEAR, make_rollout as _rollout
-
 from e2eplan.bench.ablation import cubes_safe, split_test_rows
 from e2eplan.bench.closed_loop import attribute
 from e2eplan.bench.io import Episode, read_rollouts, write_rollouts
@@ -18,7 +16,8 @@ from e2eplan.bench.metrics import constraint_points, leaving_cubes, speed_sweep
 from e2eplan.bench.report import wilson
 from e2eplan.frames import world_to_planning, yaw_rotation
 from e2eplan.traj import minco
-
+from tests.bench.bench_cases import COLUMN, FAR, NEAR
+from tests.bench.bench_cases import make_rollout as _rollout
 
 
 def test_test_rows_even_subset():

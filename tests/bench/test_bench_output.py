@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from bench_cases import BENCH_OVERRIDES, bench_params
 
 from e2eplan.bench.outdir import atomic_folder, check_out_folder, clean_leftovers
 from e2eplan.bench.stage import OUTPUTS
 from e2eplan.errors import ConfigError
+from tests.bench.bench_cases import BENCH_OVERRIDES, bench_params
 
 
 def _same_folder(a: Path, b: Path) -> bool:

@@ -13,11 +13,11 @@ import sys
 import h5py
 import numpy as np
 import pytest
-from bench_cases import bench_params
 
 from e2eplan.errors import ArtifactError
 from e2eplan.geometry import signed_distance
 from e2eplan.world.io import read_worlds
+from tests.bench.bench_cases import bench_params
 
 
 def _strings(ds):

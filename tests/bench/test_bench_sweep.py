@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from bench_cases import bench_params
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from e2eplan.bench.closed_loop import EpisodeTask, episode_tasks, make_planner
 from e2eplan.bench.config import sweep_rho_at
 from e2eplan.traj import minco
+from tests.bench.bench_cases import bench_params
 
 _f = st.floats(-3.0, 3.0, allow_nan=False)
 

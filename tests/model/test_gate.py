@@ -11,12 +11,40 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from e2eplan.frames import planning_to_world, quaternion_to_rotation, yaw_quaternion
-from e2eplan.model.gate import (BLOCKED, FREE, PARTIAL, UNKNOWN, DepthGate, GateSettings, footprints, footprint_min_reference,
-                                optical_from_planning, optical_from_world, sample_positions, sample_times)
+from e2eplan.model.gate import (
+    BLOCKED,
+    FREE,
+    PARTIAL,
+    UNKNOWN,
+    DepthGate,
+    GateSettings,
+    footprint_min_reference,
+    footprints,
+    optical_from_planning,
+    optical_from_world,
+    sample_positions,
+    sample_times,
+)
 from e2eplan.render.camera import R_BODY_OPTICAL
 from e2eplan.traj import poly
-from gate_scenes import (CAM, R0, Scene, blocky_depth, check_optical, distances, flat, gate_with, hover, line_coeffs,
-                         measured_points, quat_axis, random_poly, random_scene, random_trajectories, render)
+from tests.model.gate_scenes import (
+    CAM,
+    R0,
+    Scene,
+    blocky_depth,
+    check_optical,
+    distances,
+    flat,
+    gate_with,
+    hover,
+    line_coeffs,
+    measured_points,
+    quat_axis,
+    random_poly,
+    random_scene,
+    random_trajectories,
+    render,
+)
 
 SEEDS = st.integers(0, 2**32 - 1)
 FEW = settings(max_examples=25, deadline=None)

@@ -3,10 +3,10 @@ input checks (state, depth units, arguments), the arrival corridor and selection
 
 import numpy as np
 import pytest
-from model_cases import ARCH, make_net
 
 from e2eplan.model.planner import LearnedPlanner
 from e2eplan.traj import minco
+from tests.model.model_cases import ARCH, make_net
 
 LATENCY_KEYS = {"preprocess", "network", "optimisation", "gate", "selection", "total"}
 
@@ -85,8 +85,17 @@ class FakeGate:
     """Marks the candidates in ``safe_rows`` safe (everything else unsafe from t = 0); rows are
     numbered across the checks of one image (a fallback batch continues the numbering)."""
 
-    def __init__(self, safe_rows):
+    def __init__(self, safe_rows, blocked_rows=()):
         self.safe_rows, self.images, self.calls, self.seen = set(safe_rows), 0, [], 0
+        self.blocked_rows, self.screened = set(blocked_rows), []
+
+    def sample_status(self, p_optical):
+        """Points (m, Nλ, 3) of m corridors → BLOCKED at every point of the corridors in ``blocked_rows``."""
+        from e2eplan.model.gate import BLOCKED, FREE
+
+        self.screened.append(p_optical.shape[0])
+        m = p_optical.shape[0]
+        return np.where(np.isin(np.arange(m), sorted(self.blocked_rows))[:, None], BLOCKED, FREE).repeat(p_optical.shape[1], 1)
 
     def set_image(self, depth):
         self.images += 1
@@ -221,5 +230,25 @@ def test_the_fallback_batches_fly_a_lower_ranked_corridor_only_when_everything_r
     gate = FakeGate({1})
     out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate).plan(depth, *state)
     assert out.ok and out.primitive == int(ranked[1]) and len(out.candidates) == 2 and len(gate.calls) == 1
+
+
+def test_the_fallback_skips_the_corridors_the_image_blocks_and_keeps_the_ranking_of_the_rest():
+    depth = np.full((ARCH.height, ARCH.width), 20.0, np.float32)
+    state = (np.array([1.0, 0, 0]), np.zeros(3), np.array([8.0, 0, 0]))
+    ranked = LearnedPlanner(make_net(), top_k=5).plan(depth, *state).candidates
+    # fallback ranks 3, 4, 5 screened as rows 0, 1, 2: ranks 3 and 4 blocked, so rank 5 is solved next (as gate row 2)
+    gate = FakeGate({2}, blocked_rows={0, 1})
+    out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate).plan(depth, *state)
+    assert gate.screened == [3]
+    assert out.ok and out.primitive == int(ranked[4]) and out.candidates.tolist() == [*ranked[:2], ranked[4]]
+    assert [c[0][0] for c in gate.calls] == [2, 1]
+    # every fallback corridor blocked: nothing more is solved
+    gate = FakeGate(set(), blocked_rows={0, 1, 2})
+    out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate).plan(depth, *state)
+    assert not out.ok and len(gate.calls) == 1 and out.candidates.tolist() == ranked[:2].tolist()
+    # screen_fallback=False solves them anyway
+    gate = FakeGate({2}, blocked_rows={0, 1, 2})
+    out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate, screen_fallback=False).plan(depth, *state)
+    assert out.ok and out.primitive == int(ranked[2]) and gate.screened == []
     with pytest.raises(ValueError, match="fallback_k"):
         LearnedPlanner(make_net(), fallback_k=-1)

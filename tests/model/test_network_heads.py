@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 import torch
-from model_cases import ARCH, make_net, random_inputs, straight_primitives
 
 from e2eplan.model.encoder import inverse_depth
 from e2eplan.model.heads import MASKED_LOGIT
+from tests.model.model_cases import ARCH, make_net, random_inputs, straight_primitives
 
 
 def test_inverse_depth_maps_no_return_and_bad_pixels_to_far():

@@ -12,10 +12,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from onnx_cases import inputs, torch_outputs, write_model_file
 
 from e2eplan.cli import main
 from e2eplan.model.onnx import OrtNetwork
+from tests.onnx.onnx_cases import inputs, torch_outputs, write_model_file
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -9,10 +9,17 @@ import io
 import numpy as np
 import pytest
 import torch
-from onnx_cases import ARCH, inputs, random_net, torch_outputs
 
 from e2eplan.model.heads import MASKED_LOGIT
-from e2eplan.model.onnx import INPUTS, OUTPUTS, OrtNetwork, export_bytes, export_onnx, ort_network
+from e2eplan.model.onnx import (
+    INPUTS,
+    OUTPUTS,
+    OrtNetwork,
+    export_bytes,
+    export_onnx,
+    ort_network,
+)
+from tests.onnx.onnx_cases import ARCH, inputs, random_net, torch_outputs
 
 MASK = np.array([True, False, True, True, False, True])
 """Four of the six primitives allowed."""

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from onnx_cases import ARCH, random_net, write_model_file
 
 from e2eplan.model.planner import BACKENDS, LearnedPlanner, resolve_backend
+from tests.onnx.onnx_cases import ARCH, random_net, write_model_file
 
 
 def _cases():

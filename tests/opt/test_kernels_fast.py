@@ -5,9 +5,9 @@ small (serial) batch equals a large (parallel) one."""
 import numpy as np
 import pytest
 
-from corridors import feasible_corridor
 from e2eplan.opt import Limits, SolverOptions, kernels, plan_in_cubes_batch, planner
 from e2eplan.traj import banded, minco
+from tests.opt.corridors import feasible_corridor
 
 
 @pytest.mark.parametrize("n_pieces", [1, 2, 4, 7])

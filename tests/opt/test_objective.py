@@ -7,9 +7,16 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from corridors import feasible_corridor
-from e2eplan.opt import (Limits, SolverOptions, kernels, objective, objective_torch, penalties,
-                         planner)
+from e2eplan.opt import (
+    Limits,
+    SolverOptions,
+    kernels,
+    objective,
+    objective_torch,
+    penalties,
+    planner,
+)
+from tests.opt.corridors import feasible_corridor
 
 OPTS = SolverOptions(weight_tie=0.3, cube_margin=0.02)
 RHO = 10.0

@@ -12,9 +12,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from e2eplan.opt import Limits, kernels, objective_torch, penalties, planner
+from e2eplan.geometry.formulas import torch_ops
 from e2eplan.traj import minco_torch
 from e2eplan.traj.flatness import GRAVITY
-from test_objective import OPTS, RHO, perturbed_problem, torch_args
+from tests.opt.test_objective import OPTS, RHO, perturbed_problem, torch_args
 
 MU = 0.05
 LIM = Limits()
@@ -49,7 +50,7 @@ def test_curvature_twin_matches_differences_of_the_gradient_and_autograd(name):
                    / (2 * eps) for p, w in zip(x, u)])
     np.testing.assert_allclose(got, fd, rtol=1e-6, atol=1e-6)
     X = torch.tensor(x, requires_grad=True)
-    (g,) = torch.autograd.grad(body(X, penalties.torch_ops()).sum(), X, create_graph=True)
+    (g,) = torch.autograd.grad(body(X, torch_ops()).sum(), X, create_graph=True)
     (auto,) = torch.autograd.grad((g * torch.tensor(u)).sum(), X)
     np.testing.assert_allclose(got, auto.numpy(), rtol=1e-10, atol=1e-10)
 

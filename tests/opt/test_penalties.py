@@ -10,10 +10,10 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from corridors import feasible_corridor
 from e2eplan.opt import Limits, SolverOptions, objective, penalties, plan_in_cubes
-from e2eplan.opt.penalties import NUMPY_OPS
+from e2eplan.geometry.formulas import NUMPY_OPS, torch_ops
 from e2eplan.traj.flatness import GRAVITY
+from tests.opt.corridors import feasible_corridor
 
 MU = 0.05
 LIM = Limits()
@@ -77,7 +77,7 @@ def test_scalar_twin_equals_vectorised_body(name):
 def test_torch_autograd_equals_returned_gradient(name):
     f = TERMS[name][0]
     x = torch.tensor(_points(name, 2), requires_grad=True)
-    val, grad = f(x, penalties.torch_ops())
+    val, grad = f(x, torch_ops())
     (auto,) = torch.autograd.grad(val.sum(), x)
     torch.testing.assert_close(auto, grad, rtol=1e-12, atol=1e-12)
     ref_val, _ = f(x.detach().numpy(), NUMPY_OPS)

@@ -4,9 +4,15 @@ from poor starts, flags on infeasible and degenerate input, batch == single, tor
 import numpy as np
 import pytest
 
-from corridors import feasible_corridor
-from e2eplan.opt import (Limits, PlanInputError, SolverOptions, objective, plan_in_cubes,
-                         plan_in_cubes_batch)
+from e2eplan.opt import (
+    Limits,
+    PlanInputError,
+    SolverOptions,
+    objective,
+    plan_in_cubes,
+    plan_in_cubes_batch,
+)
+from tests.opt.corridors import feasible_corridor
 
 CUBE_TOL = 0.02
 """Constraint points: inside their cubes up to 2 smoothing widths (m)."""

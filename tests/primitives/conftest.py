@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import pytest
-from prim_synthetic import make_table, save_table
+
+from tests.primitives.prim_synthetic import make_table, save_table
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,6 @@ import logging
 import h5py
 import numpy as np
 import pytest
-from prim_synthetic import make_table, save_table
 
 from e2eplan.artifacts import describe_file
 from e2eplan.config import Params, build
@@ -18,6 +17,7 @@ from e2eplan.primitives import stage
 from e2eplan.primitives.config import BuildPrimitivesConfig
 from e2eplan.primitives.io import read_primitives
 from e2eplan.primitives.plot import save_library_png
+from tests.primitives.prim_synthetic import make_table, save_table
 
 
 def params(k: int = 8, **kw) -> Params:

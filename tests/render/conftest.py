@@ -3,7 +3,13 @@
 from __future__ import annotations
 
 import pytest
-from render_synthetic import make_primitives, make_worlds, save_experts, straight_experts
+
+from tests.support.render_synthetic import (
+    make_primitives,
+    make_worlds,
+    save_experts,
+    straight_experts,
+)
 
 
 @pytest.fixture(scope="session")

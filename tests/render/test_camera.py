@@ -7,9 +7,13 @@ import pytest
 
 from e2eplan.errors import ConfigError
 from e2eplan.frames import yaw_quaternion
-from render_synthetic import params
-
-from e2eplan.render.camera import R_BODY_OPTICAL, Camera, camera_from_attrs, optical_to_world
+from e2eplan.render.camera import (
+    R_BODY_OPTICAL,
+    Camera,
+    camera_from_attrs,
+    optical_to_world,
+)
+from tests.support.render_synthetic import params
 
 
 def test_default_intrinsics_by_hand():

@@ -7,7 +7,6 @@ import json
 import h5py
 import numpy as np
 import pytest
-from render_synthetic import make_primitives, make_worlds, params, save_experts, straight_experts
 
 from e2eplan.artifacts import describe_file
 from e2eplan.errors import ArtifactError
@@ -24,10 +23,22 @@ from e2eplan.primitives.features import primitive_features
 from e2eplan.primitives.io import read_primitives
 from e2eplan.render.base import make_renderer
 from e2eplan.render.camera import Camera
-from e2eplan.render.dataset_io import DATASET_SCHEMA, depth_to_mm, open_dataset, read_dataset
+from e2eplan.render.dataset_io import (
+    DATASET_SCHEMA,
+    depth_to_mm,
+    open_dataset,
+    read_dataset,
+)
 from e2eplan.render.preview import preview_rows, save_depth_preview
 from e2eplan.render.stage import augment_depth, main, plan_tasks
 from e2eplan.world.io import read_worlds
+from tests.support.render_synthetic import (
+    make_primitives,
+    make_worlds,
+    params,
+    save_experts,
+    straight_experts,
+)
 
 
 def run(pipeline, out, *overrides, workers=1, **paths):

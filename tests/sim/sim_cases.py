@@ -38,13 +38,9 @@ def easy_world() -> World:
 
 
 def model_cases():
-    """tests/model/model_cases.py (its tiny untrained network), loaded by path."""
-    import importlib.util
-    from pathlib import Path
+    """The module tests/model/model_cases.py (its tiny untrained network)."""
+    from tests.model import model_cases as mod
 
-    spec = importlib.util.spec_from_file_location("model_cases", Path(__file__).parents[1] / "model" / "model_cases.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
     return mod
 
 

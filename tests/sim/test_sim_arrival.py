@@ -9,8 +9,7 @@ import pytest
 
 from e2eplan.sim.loop import endpoints, fly, fly_settings
 from e2eplan.traj import poly
-
-from sim_cases import model_cases, open_world, params
+from tests.sim.sim_cases import model_cases, open_world, params
 
 pytest.importorskip("pybullet")
 pytest.importorskip("open3d")

@@ -9,8 +9,17 @@ from hypothesis import strategies as st
 
 from e2eplan.frames import flatness_quaternion, quaternion_to_rotation
 from e2eplan.sim.config import ControllerGains, QuadrotorParams
-from e2eplan.sim.controller import (GeometricController, Reference, flatness_body_rates, flatness_rotation, hat,
-                                    mix, mixer_matrix, vee, wrench_of)
+from e2eplan.sim.controller import (
+    GeometricController,
+    Reference,
+    flatness_body_rates,
+    flatness_rotation,
+    hat,
+    mix,
+    mixer_matrix,
+    vee,
+    wrench_of,
+)
 from e2eplan.traj.flatness import GRAVITY
 
 vec = st.lists(st.floats(-6, 6), min_size=3, max_size=3).map(np.array)
@@ -108,7 +117,7 @@ def test_compiled_tracker_step_equals_the_numpy_composition():
     from e2eplan.sim.config import SimConfig
     from e2eplan.sim.controller import wrap_angle
     from e2eplan.sim.tracker import Tracker
-    from sim_cases import minco_reference
+    from tests.sim.sim_cases import minco_reference
 
     sim = SimConfig()
     A = mixer_matrix(sim.quadrotor)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+
 import h5py
 import numpy as np
 import pytest
@@ -12,8 +13,7 @@ from e2eplan.errors import ArtifactError
 from e2eplan.sim.io import read_rollout, write_rollout
 from e2eplan.sim.loop import Rollout
 from e2eplan.world.io import WORLDS_SCHEMA, write_world
-
-from sim_cases import easy_world
+from tests.sim.sim_cases import easy_world
 
 
 def _rollout(P=4, K=6, N=4) -> Rollout:

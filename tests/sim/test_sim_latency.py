@@ -12,11 +12,17 @@ import pytest
 from e2eplan.errors import ConfigError
 from e2eplan.geometry import World
 from e2eplan.render.camera import optical_to_world
-from e2eplan.sim.loop import endpoints, fly, fly_settings, latency_steps, resolve_latency, stopping_trajectory
-from e2eplan.sim.planners.base import PlanOutcome, PlannerBase, Trajectory
+from e2eplan.sim.loop import (
+    endpoints,
+    fly,
+    fly_settings,
+    latency_steps,
+    resolve_latency,
+    stopping_trajectory,
+)
+from e2eplan.sim.planners.base import PlannerBase, PlanOutcome, Trajectory
 from e2eplan.traj import minco
-
-from sim_cases import params
+from tests.sim.sim_cases import params
 
 pytest.importorskip("pybullet")
 pytest.importorskip("open3d")

@@ -137,7 +137,7 @@ def _straight(t0=2.0, speed=2.0, duration=4.0, start=(3.0, 4.0, 1.5)):
 
 def test_safe_until_checks_the_rest_against_the_newest_image_in_its_capture_pose():
     gate_mod = pytest.importorskip("e2eplan.model.gate")
-    from sim_cases import params
+    from tests.sim.sim_cases import params
 
     cam = params().common.camera
     r = 0.25
@@ -170,7 +170,7 @@ def test_safe_until_checks_the_rest_against_the_newest_image_in_its_capture_pose
 
 def test_a_new_plan_of_a_model_without_a_gate_is_verified_by_the_adapters():
     gate_mod = pytest.importorskip("e2eplan.model.gate")
-    from sim_cases import params
+    from tests.sim.sim_cases import params
 
     cam = params().common.camera
     gate = gate_mod.DepthGate(cam, gate_mod.GateSettings(radius=0.25, self_radius=0.6))

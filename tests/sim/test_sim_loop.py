@@ -12,12 +12,17 @@ import pytest
 from e2eplan.expert.stage import settings_of
 from e2eplan.sim.brake import polyline_distance
 from e2eplan.sim.controller import wrap_angle
-from e2eplan.sim.loop import END_REASONS, endpoints, fly, fly_settings, stopping_trajectory
-from e2eplan.sim.planners.base import PlanOutcome, PlannerBase, Trajectory
+from e2eplan.sim.loop import (
+    END_REASONS,
+    endpoints,
+    fly,
+    fly_settings,
+    stopping_trajectory,
+)
+from e2eplan.sim.planners.base import PlannerBase, PlanOutcome, Trajectory
 from e2eplan.sim.planners.classical import ClassicalPlanner
 from e2eplan.traj import minco
-
-from sim_cases import easy_world, params
+from tests.sim.sim_cases import easy_world, params
 
 pytest.importorskip("pybullet")
 pytest.importorskip("open3d")

@@ -10,8 +10,7 @@ from e2eplan.sim.config import QuadrotorParams, SimConfig
 from e2eplan.sim.loop import hover_trajectory, track
 from e2eplan.sim.quadrotor import Quadrotor
 from e2eplan.traj.flatness import GRAVITY
-
-from sim_cases import minco_reference
+from tests.sim.sim_cases import minco_reference
 
 pytest.importorskip("pybullet")
 

@@ -13,8 +13,7 @@ from e2eplan.render.camera import Camera
 from e2eplan.sim.planners.base import VehicleState
 from e2eplan.sim.planners.classical import ClassicalPlanner
 from e2eplan.sim.planners.voxel_map import VoxelMap, ball_offsets
-
-from sim_cases import params
+from tests.sim.sim_cases import params
 
 pytest.importorskip("open3d")
 

@@ -2,18 +2,9 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "render"))
-
-from render_synthetic import TRAIN_OVERRIDES, params, tiny_rendered_data  # noqa: E402
-
-
-def train_params(*overrides: str):
-    return params(*TRAIN_OVERRIDES, *overrides)
+from tests.support.render_synthetic import tiny_rendered_data, train_params
 
 
 @pytest.fixture(scope="session")

@@ -4,13 +4,13 @@ order, refused by name when their camera, library or worlds differ, and splits s
 import numpy as np
 import pytest
 
-from conftest import train_params
 from e2eplan.errors import ArtifactError
 from e2eplan.expert.io import read_experts
 from e2eplan.primitives.io import read_primitives
 from e2eplan.render.dataset_io import NO_EXPERT_ROW, read_dataset
 from e2eplan.render.stage import sample_labels, write_samples
 from e2eplan.train import data as tdata
+from tests.support.render_synthetic import train_params
 
 
 def _extra(tiny_data, out, *, splits=None, overrides=()):
@@ -53,7 +53,7 @@ def test_a_camera_mismatch_is_refused_by_name(tiny_data, tmp_path):
 
 
 def test_a_dataset_of_another_library_is_refused(tiny_data, tmp_path):
-    from render_synthetic import make_primitives
+    from tests.support.render_synthetic import make_primitives
 
     other = make_primitives(tiny_data["experts"], tmp_path / "p4.h5", k=4)
     table, _ = read_experts(tiny_data["experts"])

@@ -8,10 +8,10 @@ import sys
 import numpy as np
 import pytest
 import yaml
-from conftest import train_params
 
 from e2eplan.config import to_dict
 from e2eplan.train.io import read_model_file
+from tests.support.render_synthetic import train_params
 
 
 @pytest.mark.skipif(shutil.which("torchrun") is None, reason="torchrun not installed")

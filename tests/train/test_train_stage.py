@@ -8,7 +8,6 @@ import h5py
 import numpy as np
 import pytest
 import torch
-from conftest import train_params
 
 from e2eplan.errors import ArtifactError
 from e2eplan.primitives.io import read_primitives
@@ -17,6 +16,7 @@ from e2eplan.train.checkpoint import load_network
 from e2eplan.train.config import Mode
 from e2eplan.train.loop import DistContext, Objective, Trainer
 from e2eplan.train.stage import build_architecture
+from tests.support.render_synthetic import train_params
 
 
 def _sets(tiny_data, params):
@@ -112,7 +112,7 @@ def _params_file(tmp_path):
 
 
 def test_cli_refuses_bad_inputs_with_one_line_and_writes_nothing(tmp_path, capsys, tiny_data, imitation_model):
-    from render_synthetic import make_primitives
+    from tests.support.render_synthetic import make_primitives
 
     d = tiny_data
     base = ["--dataset", str(d["dataset"]), "--primitives", str(d["primitives"]), "--worlds", str(d["worlds"]), "-q",

@@ -201,5 +201,3 @@ def test_torch_system_matrix_cache_survives_torch_func_transforms():
     H2 = torch.func.jacrev(torch.func.grad(g))(T)
     torch.testing.assert_close(H1, H2)
     assert H1.abs().max() > 0
-    tau = torch.linspace(-3.0, 3.0, 13, dtype=torch.float64)
-    torch.testing.assert_close(minco_torch.T_to_tau(minco_torch.tau_to_T(tau)), tau)

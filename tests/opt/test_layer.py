@@ -9,10 +9,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from e2eplan.opt import SolverOptions
-from e2eplan.opt.layer import CubeTrajectoryLayer, default_layer_options, trajectory_energy
 from e2eplan.opt.errors import PlanInputError
-
-from layer_cases import bent_corridor
+from e2eplan.opt.layer import (
+    CubeTrajectoryLayer,
+    default_layer_options,
+    trajectory_energy,
+)
+from tests.opt.layer_cases import bent_corridor
 
 
 def _tail_of(centers):

@@ -10,8 +10,7 @@ from e2eplan.opt.implicit import implicit_output
 from e2eplan.opt.layer import CubeTrajectoryLayer, trajectory_energy
 from e2eplan.opt.objective_torch import cost_terms, split_x
 from e2eplan.traj import minco_torch
-
-from layer_cases import bent_corridor
+from tests.opt.layer_cases import bent_corridor
 
 
 def _tail_of(centers):

@@ -1,11 +1,10 @@
 """The generic implicit-differentiation machinery against closed forms and re-solved optima."""
 
+import pytest
 import torch
 
 from e2eplan.opt.implicit import implicit_output
 from e2eplan.opt.newton_torch import gradient, hessian, newton, shifted_solve
-
-import pytest
 
 
 @pytest.fixture(autouse=True)

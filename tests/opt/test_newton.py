@@ -5,13 +5,15 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from e2eplan.opt import newton
-from e2eplan.opt.newton_torch import hessian, newton as newton_torch
 from e2eplan.opt.layer import CubeTrajectoryLayer, default_layer_options
+from e2eplan.opt.newton_torch import hessian
+from e2eplan.opt.newton_torch import newton as newton_torch
 from e2eplan.opt.planner import polish_batch
-from layer_cases import bent_corridor
+from tests.opt.layer_cases import bent_corridor
 
 
 def _problem(B, seed, half=0.6, stiff=False):

@@ -1,4 +1,5 @@
-"""Synthetic inputs of the render tests: small worlds, straight-line experts, a real primitives library."""
+"""Synthetic inputs of the render, train, aggregate and bench tests: small worlds, straight-line
+experts, a real primitives library, the tiny training schedule."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import numpy as np
 from e2eplan.config import load_params
 from e2eplan.expert.io import SPLIT_CODES, ExpertTable, write_experts
 from e2eplan.world.io import read_worlds
+
 
 def params(*overrides: str):
     """Built-in defaults plus ``overrides`` (never a params.yaml of the working directory)."""
@@ -84,6 +86,11 @@ TRAIN_OVERRIDES = (
     "train.eval_batch=64",
 )
 """A network and schedule small enough for a test to train in seconds (the train and bench tests)."""
+
+
+def train_params(*overrides: str):
+    """Built-in defaults with the tiny training schedule, plus ``overrides``."""
+    return params(*TRAIN_OVERRIDES, *overrides)
 
 
 def tiny_rendered_data(d: Path) -> dict:

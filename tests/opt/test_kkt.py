@@ -5,7 +5,7 @@ import dataclasses
 import torch
 
 from e2eplan.opt.layer import CubeTrajectoryLayer, default_layer_options
-from layer_cases import bent_corridor
+from tests.opt.layer_cases import bent_corridor
 
 
 def _grads(mode, options, head, centers, half, w):
