@@ -115,7 +115,7 @@ def _network_only(args, ds, rows) -> dict:
     graph = export_bytes(net)
     ort_net = OrtNetwork(graph)
     variants["onnxruntime"] = lambda inp: ort_net.top_k(*inp, k)
-    extra = {}
+    extra: dict = {}
     if args.onnx_options:
         import onnxruntime as ort
 
@@ -129,18 +129,21 @@ def _network_only(args, ds, rows) -> dict:
         nospin = ort.InferenceSession(graph, so, providers=["CPUExecutionProvider"])
         variants["ort-no-spinning"] = lambda inp: _raw_run(nospin, inp, k)
         variants["ort-iobinding"] = _iobinding(ort_net.session, x[0], k)
-        q = _quantized(graph)
-        qsession = ort.InferenceSession(q, session_options(), providers=["CPUExecutionProvider"])
-        variants["ort-int8-dynamic"] = lambda inp: _raw_run(qsession, inp, k)
-        diff_c = diff_h = 0.0
-        same = 0
-        for inp in x:
-            want, got = run_torch(inp), _raw_run(qsession, inp, k)
-            same += bool(np.array_equal(want[0], got[0]))
-            diff_c, diff_h = max(diff_c, float(np.abs(want[1] - got[1]).max())), max(diff_h, float(np.abs(want[2] - got[2]).max()))
-        extra = {"int8": {"max_abs_centers_m": diff_c, "max_abs_half_m": diff_h, "same_top3": same / len(x),
-                          "bytes": len(q), "fp32_bytes": len(graph)}}
-    return {**_time_variants(variants, x, time), **extra}
+        for name, ops in (("int8", None), ("int8-gemm", ("Gemm", "MatMul"))):  # everything, or the fully connected layers only
+            q = _quantized(graph, ops)
+            qsession = ort.InferenceSession(q, session_options(), providers=["CPUExecutionProvider"])
+            variants[f"ort-{name}-dynamic"] = (lambda s: lambda inp: _raw_run(s, inp, k))(qsession)
+            diff_c = diff_h = 0.0
+            same = 0
+            for inp in x:
+                want, got = run_torch(inp), _raw_run(qsession, inp, k)
+                same += bool(np.array_equal(want[0], got[0]))
+                diff_c, diff_h = max(diff_c, float(np.abs(want[1] - got[1]).max())), max(diff_h, float(np.abs(want[2] - got[2]).max()))
+            extra[name] = {"max_abs_centers_m": diff_c, "max_abs_half_m": diff_h, "same_top3": same / len(x),
+                           "bytes": len(q), "fp32_bytes": len(graph)}
+    timed = _time_variants(variants, x, time)
+    cold = _time_variants(variants, x, time, cold=True)
+    return {**timed, **{f"{n} (cold cache)": v for n, v in cold.items()}, **extra}
 
 
 def _raw_run(session, inp, k):
@@ -173,8 +176,9 @@ def _iobinding(session, first, k):
     return run
 
 
-def _quantized(graph: bytes) -> bytes:
-    """The graph with int8 dynamic quantisation of its weights (MatMul / Gemm / Conv)."""
+def _quantized(graph: bytes, ops=None) -> bytes:
+    """The graph with int8 dynamic quantisation of its weights: of the ``ops`` node types (None:
+    MatMul / Gemm / Conv, per tensor), else per output channel."""
     import logging
     import tempfile
     from pathlib import Path
@@ -184,14 +188,19 @@ def _quantized(graph: bytes) -> bytes:
     logging.getLogger().setLevel(logging.ERROR)  # its "run pre-processing first" notice
     with tempfile.TemporaryDirectory() as d:
         Path(d, "fp32.onnx").write_bytes(graph)
-        quantize_dynamic(Path(d, "fp32.onnx"), Path(d, "int8.onnx"), weight_type=QuantType.QInt8)
+        kw = {} if ops is None else {"op_types_to_quantize": list(ops), "per_channel": True}
+        quantize_dynamic(Path(d, "fp32.onnx"), Path(d, "int8.onnx"), weight_type=QuantType.QInt8, **kw)
         return Path(d, "int8.onnx").read_bytes()
 
 
-def _time_variants(variants, x, time) -> dict:
+def _time_variants(variants, x, time, cold: bool = False) -> dict:
     """Warm-up, then 5 rounds over the images, every variant on each image in a seeded random order
-    (none always runs right after another's cache misses) → name → p50 / p90 ms."""
+    (none always runs right after another's cache misses) → name → p50 / p90 ms. ``cold``: a
+    32 MB buffer is read before each call, so the weights come from memory as they do in the
+    planner, whose solver, gate and the simulator run between two network calls."""
     import numpy as np
+
+    junk = np.ones(4_000_000) if cold else None
 
     for f in variants.values():
         for inp in x[:5]:
@@ -202,6 +211,8 @@ def _time_variants(variants, x, time) -> dict:
     for _ in range(5):
         for inp in x:
             for i in rng.permutation(len(names)):
+                if junk is not None:
+                    junk.sum()
                 t0 = time.perf_counter()
                 variants[names[i]](inp)
                 times[names[i]].append(1e3 * (time.perf_counter() - t0))
@@ -299,7 +310,7 @@ def main() -> None:
     for part, env in parts:
         proc = subprocess.run([sys.executable, __file__, *sys.argv[1:], "--part", part], env=env, capture_output=True, text=True)
         if proc.returncode:
-            sys.exit(proc.stderr)
+            sys.exit(f"bench_planner: the {part} subprocess failed (exit code {proc.returncode}): {proc.stderr.strip()[-2000:]}")
         results[part] = json.loads(proc.stdout.strip().splitlines()[-1])
     lat = results["latency"]
     print(f"planner latency, batch 1, one core, {lat['plans']} {args.split} images (ms, p50 / p90):")
@@ -310,13 +321,16 @@ def main() -> None:
             t = r["total"]
             print(f"  {name:6s} {b:11s}  {parts_}   (total p95 {t['p95']:.2f}, mean {t['mean']:.2f} ± {t['std']:.2f})   ok {100 * r['ok']:.1f} %")
     print("network only, batch 1, k = 3, one thread (ms, p50 / p90):")
+    print("  (cold cache: a 32 MB read before each call, as the planner's solver, gate and the simulator do between two calls)")
+    quant = ("int8", "int8-gemm")
     for n, r in lat["network_only"].items():
-        if n != "int8":
-            print(f"  {n:18s} {r['p50']:.3f} / {r['p90']:.3f}")
-    if "int8" in lat["network_only"]:
-        q = lat["network_only"]["int8"]
-        print(f"  int8 dynamic quantisation: centres within {q['max_abs_centers_m']:.3g} m, half sides within {q['max_abs_half_m']:.3g} m "
-              f"of float32; the same top-3 on {100 * q['same_top3']:.0f} % of the images; {q['bytes']:,} bytes (float32 {q['fp32_bytes']:,})")
+        if n not in quant:
+            print(f"  {n:30s} {r['p50']:.3f} / {r['p90']:.3f}")
+    for n in quant:
+        if n in lat["network_only"]:
+            q = lat["network_only"][n]
+            print(f"  {n} dynamic quantisation: centres within {q['max_abs_centers_m']:.3g} m, half sides within {q['max_abs_half_m']:.3g} m "
+                  f"of float32; the same top-3 on {100 * q['same_top3']:.0f} % of the images; {q['bytes']:,} bytes (float32 {q['fp32_bytes']:,})")
     if "throughput" in results:
         thr = results["throughput"]
         print(f"training throughput ({thr['threads']} threads):")
