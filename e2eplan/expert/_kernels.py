@@ -4,7 +4,10 @@ Imported lazily by ``search.py`` and ``corridor.py`` (importing the package load
 Cells are integer triples (i, j, k) of a boolean occupancy array ``occ`` (nx, ny, nz), True
 where occupied. Moves are 26-connected without corner cutting: a move from a to a + d is
 allowed only when every cell of the bounding box of {a, a + d} is free, so the two cells of any
-move span a free box (the corridor's seed).
+move span a free box (the corridor's seed). The rule is written once, as masks over the 3 × 3 × 3
+neighbourhood (:func:`move_boxes`, :func:`neighbourhood_blocked`): A* reads a node's neighbourhood
+once and tests its 26 moves against the masks; :func:`move_allowed` is the same rule for one move.
+The face-connected line walk (:func:`traverse`) is :mod:`e2eplan.geometry.voxel_walk`'s.
 """
 
 from __future__ import annotations
@@ -14,11 +17,13 @@ import math
 import numpy as np
 from numba import njit
 
+from e2eplan.geometry.voxel_walk import traverse
+
 SQRT2 = math.sqrt(2.0)
 SQRT3 = math.sqrt(3.0)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def octile(a0, a1, a2, b0, b1, b2):
     """Length of the shortest 26-connected path between two cells in empty space (cell units)."""
     d0 = abs(a0 - b0)
@@ -35,28 +40,109 @@ def octile(a0, a1, a2, b0, b1, b2):
     return (SQRT3 - SQRT2) * z + (SQRT2 - 1.0) * y + 1.0 * x
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _bit(e0, e1, e2):
+    """Bit of the offset e ∈ {−1, 0, 1}³ in a 3 × 3 × 3 neighbourhood mask (0 … 26)."""
+    return (e0 + 1) * 9 + (e1 + 1) * 3 + (e2 + 1)
+
+
+@njit(cache=True, nogil=True)
+def move_boxes():
+    """The move rule as masks: (27,) int64, at bit(d) the bits of every cell of the bounding box of
+    {0, d} (the cells a move a → a + d needs free); bit(0, 0, 0) holds the cell itself."""
+    out = np.zeros(27, np.int64)
+    for d0 in range(-1, 2):
+        for d1 in range(-1, 2):
+            for d2 in range(-1, 2):
+                m = 0
+                for e0 in range(0, abs(d0) + 1):
+                    for e1 in range(0, abs(d1) + 1):
+                        for e2 in range(0, abs(d2) + 1):
+                            m |= 1 << _bit(e0 * d0, e1 * d1, e2 * d2)
+                out[_bit(d0, d1, d2)] = m
+    return out
+
+
+@njit(cache=True, nogil=True, inline="always")
+def neighbourhood_blocked(occ, a0, a1, a2, lo, hi):
+    """Mask (bits :func:`_bit`) of the cells a + e, e ∈ {−1, 0, 1}³, occupied or outside the window [lo, hi]."""
+    m = 0
+    for e0 in range(-1, 2):
+        b0 = a0 + e0
+        out0 = b0 < lo[0] or b0 > hi[0]
+        for e1 in range(-1, 2):
+            b1 = a1 + e1
+            out1 = out0 or b1 < lo[1] or b1 > hi[1]
+            for e2 in range(-1, 2):
+                b2 = a2 + e2
+                if out1 or b2 < lo[2] or b2 > hi[2] or occ[b0, b1, b2]:
+                    m |= 1 << _bit(e0, e1, e2)
+    return m
+
+
 @njit(cache=True, nogil=True)
 def move_allowed(occ, a0, a1, a2, d0, d1, d2, lo, hi):
-    """Whether the move a → a + d stays in the window [lo, hi] and its bounding box is free."""
-    b0, b1, b2 = a0 + d0, a1 + d1, a2 + d2
-    if b0 < lo[0] or b1 < lo[1] or b2 < lo[2] or b0 > hi[0] or b1 > hi[1] or b2 > hi[2]:
-        return False
-    for e0 in range(0, abs(d0) + 1):
-        for e1 in range(0, abs(d1) + 1):
-            for e2 in range(0, abs(d2) + 1):
-                if occ[a0 + e0 * d0, a1 + e1 * d1, a2 + e2 * d2]:
-                    return False
-    return True
+    """Whether the move a → a + d stays in the window [lo, hi] and its bounding box is free (the
+    box holds a + d, so a box cell outside the window means a target outside it)."""
+    return (neighbourhood_blocked(occ, a0, a1, a2, lo, hi) & move_boxes()[_bit(d0, d1, d2)]) == 0
 
 
-@njit(cache=True, nogil=True)
-def _heap_less(f, h, i, j):
-    return f[i] < f[j] or (f[i] == f[j] and h[i] < h[j])
+@njit(cache=True, nogil=True, inline="always")
+def _before(f0, h0, f1, h1):
+    """The open list's order: smaller f first, ties to the smaller h (the deeper node)."""
+    return f0 < f1 or (f0 == f1 and h0 < h1)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _heap_pop(hf, hh, hn, size):
+    """Remove the root of the binary heap (hf, hh, hn)[:size] (size ≥ 1) and sift the last entry
+    down from the root (a hole moved down, the same final order as pairwise swaps) → its node."""
+    node = hn[0]
+    size -= 1
+    if size > 0:
+        xf, xh, xn = hf[size], hh[size], hn[size]
+        i = 0
+        while True:
+            m = 2 * i + 1
+            if m >= size:
+                break
+            if m + 1 < size and _before(hf[m + 1], hh[m + 1], hf[m], hh[m]):
+                m += 1
+            if not _before(hf[m], hh[m], xf, xh):
+                break
+            hf[i] = hf[m]
+            hh[i] = hh[m]
+            hn[i] = hn[m]
+            i = m
+        hf[i] = xf
+        hh[i] = xh
+        hn[i] = xn
+    return node
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _heap_push(hf, hh, hn, size, f, h, node):
+    """Add (f, h, node) at index ``size`` (capacity > size) and sift it up (a hole moved up)."""
+    i = size
+    while i > 0:
+        p = (i - 1) // 2
+        if not _before(f, h, hf[p], hh[p]):
+            break
+        hf[i] = hf[p]
+        hh[i] = hh[p]
+        hn[i] = hn[p]
+        i = p
+    hf[i] = f
+    hh[i] = h
+    hn[i] = node
 
 
 @njit(cache=True, nogil=True)
 def astar(occ, start, goal, lo, hi):
     """Shortest 26-connected path from cell ``start`` to ``goal`` inside the window [lo, hi].
+
+    One binary heap (f, h, node) with lazy deletion (a node re-pushed when its g improves, stale
+    entries skipped when popped); the move rule by neighbourhood mask, read once per expanded node.
 
     occ (nx, ny, nz) bool; start, goal, lo, hi (3,) int64 (the window inclusive). Edge costs
     1, √2, √3 (cell units), heuristic: the octile distance (consistent, so the result is
@@ -90,29 +176,10 @@ def astar(occ, start, goal, lo, hi):
     hn[0] = s
     size = 1
     expanded = 0
+    boxes = move_boxes()
     while size > 0:
-        # pop the root
-        node = hn[0]
+        node = _heap_pop(hf, hh, hn, size)
         size -= 1
-        if size > 0:
-            hf[0] = hf[size]
-            hh[0] = hh[size]
-            hn[0] = hn[size]
-            i = 0
-            while True:
-                l = 2 * i + 1
-                r = l + 1
-                m = i
-                if l < size and _heap_less(hf, hh, l, m):
-                    m = l
-                if r < size and _heap_less(hf, hh, r, m):
-                    m = r
-                if m == i:
-                    break
-                hf[i], hf[m] = hf[m], hf[i]
-                hh[i], hh[m] = hh[m], hh[i]
-                hn[i], hn[m] = hn[m], hn[i]
-                i = m
         if closed[node]:
             continue
         closed[node] = True
@@ -123,12 +190,13 @@ def astar(occ, start, goal, lo, hi):
         a1 = (node // w2) % w1 + lo[1]
         a0 = node // (w1 * w2) + lo[0]
         gn = g[node]
+        blocked = neighbourhood_blocked(occ, a0, a1, a2, lo, hi)
         for d0 in range(-1, 2):
             for d1 in range(-1, 2):
                 for d2 in range(-1, 2):
                     if d0 == 0 and d1 == 0 and d2 == 0:
                         continue
-                    if not move_allowed(occ, a0, a1, a2, d0, d1, d2, lo, hi):
+                    if blocked & boxes[_bit(d0, d1, d2)]:  # the move rule (move_allowed)
                         continue
                     b0, b1, b2 = a0 + d0, a1 + d1, a2 + d2
                     nb = ((b0 - lo[0]) * w1 + (b1 - lo[1])) * w2 + (b2 - lo[2])
@@ -150,20 +218,8 @@ def astar(occ, start, goal, lo, hi):
                             nh[:size] = hh[:size]
                             nn[:size] = hn[:size]
                             hf, hh, hn = nf, nh, nn
-                        i = size
-                        hf[i] = cand + hb
-                        hh[i] = hb
-                        hn[i] = nb
+                        _heap_push(hf, hh, hn, size, cand + hb, hb, nb)
                         size += 1
-                        while i > 0:
-                            p = (i - 1) // 2
-                            if _heap_less(hf, hh, i, p):
-                                hf[i], hf[p] = hf[p], hf[i]
-                                hh[i], hh[p] = hh[p], hh[i]
-                                hn[i], hn[p] = hn[p], hn[i]
-                                i = p
-                            else:
-                                break
     if not closed[t]:
         return empty, np.inf, expanded
     count = 1
@@ -179,57 +235,6 @@ def astar(occ, start, goal, lo, hi):
         path[k, 0] = node // (w1 * w2) + lo[0]
         node = parent[node]
     return path, g[t], expanded
-
-
-@njit(cache=True, nogil=True)
-def traverse(a, b, out):
-    """Face-connected cells crossed by the segment between the centres of cells a and b (3D DDA).
-
-    a, b (3,) int64; out (≥ |b − a|₁ + 1, 3) int64 receives the cells from a to b. At a tie
-    (the segment through an edge or corner) the lower axis steps first. Returns the count.
-    """
-    d0 = b[0] - a[0]
-    d1 = b[1] - a[1]
-    d2 = b[2] - a[2]
-    n = abs(d0) + abs(d1) + abs(d2)
-    step = np.empty(3, np.int64)
-    tmax = np.empty(3)
-    tdelta = np.empty(3)
-    dd = (d0, d1, d2)
-    for k in range(3):
-        if dd[k] > 0:
-            step[k] = 1
-        elif dd[k] < 0:
-            step[k] = -1
-        else:
-            step[k] = 0
-        if dd[k] != 0:
-            tdelta[k] = 1.0 / abs(dd[k])
-            tmax[k] = 0.5 * tdelta[k]
-        else:
-            tdelta[k] = np.inf
-            tmax[k] = np.inf
-    c0, c1, c2 = a[0], a[1], a[2]
-    out[0, 0] = c0
-    out[0, 1] = c1
-    out[0, 2] = c2
-    for i in range(1, n + 1):
-        k = 0
-        if tmax[1] < tmax[k]:
-            k = 1
-        if tmax[2] < tmax[k]:
-            k = 2
-        if k == 0:
-            c0 += step[0]
-        elif k == 1:
-            c1 += step[1]
-        else:
-            c2 += step[2]
-        tmax[k] += tdelta[k]
-        out[i, 0] = c0
-        out[i, 1] = c1
-        out[i, 2] = c2
-    return n + 1
 
 
 @njit(cache=True, nogil=True)

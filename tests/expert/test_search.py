@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from e2eplan.expert.search import astar, rasterize, search_window, shorten_path
 from e2eplan.expert.grid import OccupancyGrid
+from e2eplan.expert.search import astar, rasterize, search_window, shorten_path
 
 OFFSETS = [d for d in itertools.product((-1, 0, 1), repeat=3) if d != (0, 0, 0)]
 
@@ -140,3 +140,113 @@ def test_shortening_straightens_an_open_path():
     occ[3, 1, 0] = True  # blocks the straight line (0,0)→(5,3) at x = 3
     keep = shorten_path(occ, path)
     assert keep[0] == 0 and keep[-1] == 5 and len(keep) > 2
+
+
+# ------------------------------------------------------------ the compiled A* against a plain reference
+
+
+def _astar_reference(occ, start, goal, lo, hi):
+    """A* as the kernel specifies it, in plain Python: one binary heap of (f, h, node) ordered by f then
+    h, pairwise swaps, lazy deletion, the 26 moves in the order d0, d1, d2 ∈ (−1, 0, 1), the move rule
+    per move (:func:`_move_ok` inside the window). → (path, cost in cells, expanded)."""
+    w = [hi[k] - lo[k] + 1 for k in range(3)]
+    flat = lambda c: ((c[0] - lo[0]) * w[1] + (c[1] - lo[1])) * w[2] + (c[2] - lo[2])  # noqa: E731
+    cell = lambda i: (i // (w[1] * w[2]) + lo[0], (i // w[2]) % w[1] + lo[1], i % w[2] + lo[2])  # noqa: E731
+
+    def octile(a):
+        x, y, z = sorted((abs(int(a[k]) - int(goal[k])) for k in range(3)), reverse=True)
+        return (np.sqrt(3.0) - np.sqrt(2.0)) * z + (np.sqrt(2.0) - 1.0) * y + 1.0 * x
+
+    def less(i, j):
+        return heap[i][0] < heap[j][0] or (heap[i][0] == heap[j][0] and heap[i][1] < heap[j][1])
+
+    inside = all(lo[k] <= start[k] <= hi[k] and lo[k] <= goal[k] <= hi[k] for k in range(3))
+    if not inside or occ[tuple(start)] or occ[tuple(goal)]:
+        return np.zeros((0, 3), np.int64), np.inf, 0
+    window = np.ones_like(occ)
+    window[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1] = occ[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1]
+    s, t = flat(start), flat(goal)
+    g, parent, closed = {s: 0.0}, {}, set()
+    heap = [(octile(start), octile(start), s)]
+    expanded = 0
+    while heap:
+        node = heap[0][2]
+        last = heap.pop()
+        if heap:
+            heap[0] = last
+            i = 0
+            while True:
+                m, l, r = i, 2 * i + 1, 2 * i + 2
+                if l < len(heap) and less(l, m):
+                    m = l
+                if r < len(heap) and less(r, m):
+                    m = r
+                if m == i:
+                    break
+                heap[i], heap[m] = heap[m], heap[i]
+                i = m
+        if node in closed:
+            continue
+        closed.add(node)
+        expanded += 1
+        if node == t:
+            break
+        a = cell(node)
+        for d in itertools.product((-1, 0, 1), repeat=3):
+            if d == (0, 0, 0) or not _move_ok(window, a, d):
+                continue
+            b = tuple(np.add(a, d))
+            nb = flat(b)
+            if nb in closed:
+                continue
+            cand = g[node] + (1.0, np.sqrt(2.0), np.sqrt(3.0))[sum(map(abs, d)) - 1]
+            if cand < g.get(nb, np.inf):
+                g[nb], parent[nb] = cand, node
+                h = octile(b)
+                heap.append((cand + h, h, nb))
+                i = len(heap) - 1
+                while i > 0 and less(i, (i - 1) // 2):
+                    heap[i], heap[(i - 1) // 2] = heap[(i - 1) // 2], heap[i]
+                    i = (i - 1) // 2
+    if t not in closed:
+        return np.zeros((0, 3), np.int64), np.inf, expanded
+    path = [t]
+    while path[-1] != s:
+        path.append(parent[path[-1]])
+    return np.array([cell(i) for i in path[::-1]], np.int64), g[t], expanded
+
+
+def test_astar_gives_the_reference_path_on_random_grids():
+    """Same path, cost and expanded count as the plain reference, bit for bit (ties included: open
+    grids have many shortest paths), in windows and on the whole grid."""
+    rng = np.random.default_rng(20)
+    for case in range(150):
+        shape = tuple(rng.integers(3, 11, 3))
+        occ = rng.random(shape) < rng.choice([0.0, 0.1, 0.25, 0.4])
+        free = np.argwhere(~occ)
+        if len(free) < 2:
+            continue
+        start, goal = free[rng.choice(len(free), 2, replace=False)]
+        lo, hi = np.zeros(3, np.int64), np.array(shape, np.int64) - 1
+        if case % 3 == 0:
+            lo = np.minimum(start, goal) - rng.integers(0, 2, 3)
+            hi = np.maximum(start, goal) + rng.integers(0, 2, 3)
+            lo, hi = np.maximum(lo, 0), np.minimum(hi, np.array(shape) - 1)
+        res = astar(occ, start, goal, lo, hi)
+        path, cost, expanded = _astar_reference(occ, start, goal, lo, hi)
+        assert np.array_equal(res.path, path) and res.expanded == expanded, case
+        assert res.cost == cost or (np.isinf(cost) and np.isinf(res.cost))
+
+
+def test_move_allowed_is_the_move_rule_in_a_window():
+    from e2eplan.expert._kernels import move_allowed
+
+    rng = np.random.default_rng(21)
+    for _ in range(60):
+        occ = rng.random((5, 5, 4)) < 0.3
+        lo, hi = rng.integers(0, 2, 3), np.array([4, 4, 3]) - rng.integers(0, 2, 3)
+        window = np.ones_like(occ)
+        window[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1] = occ[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1]
+        a = rng.integers(lo, hi + 1)
+        for d in OFFSETS:
+            assert move_allowed(occ, *a, *d, lo, hi) == _move_ok(window, a, d), (a, d)

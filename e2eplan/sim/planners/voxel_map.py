@@ -4,11 +4,12 @@ inflated view: the search grid (:class:`e2eplan.expert.grid.OccupancyGrid`) of t
 Voxels of edge ``resolution`` tile the flight volume [0, W] × [0, L] × [0, ceiling] from the origin
 like the expert's grid. Each voxel holds a log-odds of occupancy (0 = unknown, > 0 occupied).
 Fusing one image: every used pixel's ray (camera centre → its return) is traversed voxel by voxel
-(3D DDA, Amanatides & Woo); the voxel of a return within ``max_range`` gets +log_odds_hit, every
-voxel crossed before it −log_odds_miss, each voxel at most once per image with a hit winning over a
-miss (as OctoMap does per scan); a pixel without a return (depth = far) or beyond max_range clears
-up to max_range. Values are clamped to [log_odds_min, log_odds_max]. Unknown space is free for the
-planner (optimistic, as EGO-Planner and Fast-Planner do; the camera looks where the drone goes).
+(3D DDA, Amanatides & Woo: :mod:`e2eplan.geometry.voxel_walk`); the voxel of a return within
+``max_range`` gets +log_odds_hit, every voxel crossed before it −log_odds_miss, each voxel at most
+once per image with a hit winning over a miss (as OctoMap does per scan); a pixel without a return
+(depth = far) or beyond max_range clears up to max_range. Values are clamped to [log_odds_min,
+log_odds_max]. Unknown space is free for the planner (optimistic, as EGO-Planner and Fast-Planner
+do; the camera looks where the drone goes).
 
 Inflation is incremental: ``count[c]`` is the number of occupied voxels whose centre lies within
 ``inflation`` = drone_radius + margin + √3·resolution of the centre of cell c; when a voxel flips
@@ -26,24 +27,8 @@ import numpy as np
 from numba import njit
 
 from e2eplan.expert.grid import OccupancyGrid, free_threshold
+from e2eplan.geometry.voxel_walk import axis_setup, voxel_of, walk_step
 from e2eplan.render.camera import Camera, optical_to_world
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _axis_setup(a, b, origin, res, i):
-    """DDA set-up along one axis: step, t of the first boundary, t between boundaries."""
-    d = b - a
-    if d > 0:
-        return 1, ((i + 1) * res + origin - a) / d, res / d
-    if d < 0:
-        return -1, (i * res + origin - a) / d, -res / d
-    return 0, np.inf, np.inf
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _voxel_of(x, y, z, ox, oy, oz, res):
-    """Index (ix, iy, iz) of the voxel holding the world point (x, y, z); (ox, oy, oz) the grid's origin."""
-    return int(math.floor((x - ox) / res)), int(math.floor((y - oy) / res)), int(math.floor((z - oz) / res))
 
 
 @njit(cache=True, nogil=True)
@@ -54,10 +39,11 @@ def _fuse(logodds, mark, count, blocked, static, ball, cam, dirs, rng, hit_ok, g
     1 ≤ scan ≤ :data:`MAX_SCAN`; ``touched`` (at least one row more than the voxels stamped, 3)
     int64 is scratch. Returns the number of voxels that flipped state.
 
-    The walk is written out in this one loop, no compiled helper called per voxel stepped: such a
-    helper taking the arrays (even declared ``inline="always"``) cost ~25 ns a step, 8–10 ms of
-    the ~11 ms a default image took (323k steps); written out the whole update is ~3 ms on the
-    same loaded 2-core machine (``benchmarks/bench_classical.py``).
+    The walk is :mod:`e2eplan.geometry.voxel_walk`'s (ties to the higher axis), inlined; the stamping
+    is written out in this one loop, no compiled helper called per voxel stepped: such a helper
+    taking the arrays (even declared ``inline="always"``) cost ~25 ns a step, 8–10 ms of the ~11 ms
+    a default image took (323k steps); written out the whole update is ~3 ms on the same loaded
+    2-core machine (``benchmarks/bench_classical.py``).
     """
     nx, ny, nz = logodds.shape
     ox, oy, oz = grid_origin[0], grid_origin[1], grid_origin[2]
@@ -68,7 +54,7 @@ def _fuse(logodds, mark, count, blocked, static, ball, cam, dirs, rng, hit_ok, g
     for r in range(dirs.shape[0]):  # hits first, so that a hit wins over a miss in the same image
         if not hit_ok[r]:
             continue
-        ix, iy, iz = _voxel_of(ax + dirs[r, 0] * rng[r], ay + dirs[r, 1] * rng[r], az + dirs[r, 2] * rng[r],
+        ix, iy, iz = voxel_of(ax + dirs[r, 0] * rng[r], ay + dirs[r, 1] * rng[r], az + dirs[r, 2] * rng[r],
                                ox, oy, oz, res)
         if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz and mark[ix, iy, iz] != stamp_hit:
             mark[ix, iy, iz] = stamp_hit
@@ -76,15 +62,15 @@ def _fuse(logodds, mark, count, blocked, static, ball, cam, dirs, rng, hit_ok, g
             touched[n, 1] = iy
             touched[n, 2] = iz
             n += 1
-    cx, cy, cz = _voxel_of(ax, ay, az, ox, oy, oz, res)
+    cx, cy, cz = voxel_of(ax, ay, az, ox, oy, oz, res)
     for r in range(dirs.shape[0]):
         # the voxels the segment camera → end crosses (3D DDA), the end's excluded
         bx, by, bz = ax + dirs[r, 0] * rng[r], ay + dirs[r, 1] * rng[r], az + dirs[r, 2] * rng[r]
-        ex, ey, ez = _voxel_of(bx, by, bz, ox, oy, oz, res)
+        ex, ey, ez = voxel_of(bx, by, bz, ox, oy, oz, res)
         ix, iy, iz = cx, cy, cz
-        sx, tx, dx = _axis_setup(ax, bx, ox, res, ix)
-        sy, ty, dy = _axis_setup(ay, by, oy, res, iy)
-        sz, tz, dz = _axis_setup(az, bz, oz, res, iz)
+        sx, tx, dx = axis_setup(ax, bx, ox, res, ix)
+        sy, ty, dy = axis_setup(ay, by, oy, res, iy)
+        sz, tz, dz = axis_setup(az, bz, oz, res, iz)
         for _ in range(abs(ex - ix) + abs(ey - iy) + abs(ez - iz)):
             if ix == ex and iy == ey and iz == ez:
                 break
@@ -95,19 +81,7 @@ def _fuse(logodds, mark, count, blocked, static, ball, cam, dirs, rng, hit_ok, g
                 touched[n, 1] = iy
                 touched[n, 2] = iz
                 n += (m != stamp_free) & (m != stamp_hit)
-            if tx < ty:
-                if tx < tz:
-                    ix += sx
-                    tx += dx
-                else:
-                    iz += sz
-                    tz += dz
-            elif ty < tz:
-                iy += sy
-                ty += dy
-            else:
-                iz += sz
-                tz += dz
+            ix, iy, iz, tx, ty, tz = walk_step(ix, iy, iz, tx, ty, tz, sx, sy, sz, dx, dy, dz, False)
         if not hit_ok[r] and 0 <= ex < nx and 0 <= ey < ny and 0 <= ez < nz:  # no return: its end voxel too
             m = mark[ex, ey, ez]
             if m != stamp_free and m != stamp_hit:
