@@ -5,7 +5,9 @@
    plan calls; every ``plan`` and ``observe`` call's inputs (depth image, state, goal) are kept.
 2. **Replay** the same sequence into two fresh planners in lock step — ``old``: the
    :class:`~e2eplan.sim.planners.classical.ClassicalPlanner` with the ``VoxelMap`` of git revision
-   ``--old-rev`` (loaded from ``git show``), ``new``: the current one — alternating which goes first
+   ``--old-rev`` (loaded from ``git show``) and, with ``--old-search-rev``, the expert's compiled
+   kernels (A*, shortening, boxes: ``e2eplan/expert/_kernels.py``) of that revision, ``new``: the
+   current one — alternating which goes first
    at each call, so that load on the machine hits both alike. Per part (``latency_ms``: map, search,
    corridor, optimisation, verification, total — the figure the bench calibrates, depth in →
    trajectory out) p50 / p90 / mean, and the observe calls' map update (not in the latency, but CPU
@@ -18,7 +20,8 @@
    ``sim.latency = fixed`` (what the bench flies after calibrating): success, contacts, flight time.
 
     python benchmarks/bench_classical.py [--worlds worlds.h5] [--preset default] [--calls 300]
-        [--split val] [--old-rev 7a31dde] [--episodes 8] [--fly-split test] [--set k=v ...]
+        [--split val] [--old-rev 7a31dde] [--old-search-rev REV] [--episodes 8] [--fly-split test]
+        [--set k=v ...]
 """
 
 from __future__ import annotations
@@ -41,31 +44,49 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 MAP_PATH = "e2eplan/sim/planners/voxel_map.py"
+KERNELS_PATH = "e2eplan/expert/_kernels.py"
 OLD_REV = "7a31dde"
 """The last revision with the map kernel that called a compiled helper per voxel stepped."""
 WARM_CALLS = 2
 
 
-def old_voxel_map(rev: str, tmp: Path):
-    """The module ``voxel_map`` as it was at git revision ``rev`` (loaded from a file in ``tmp``)."""
+def old_module(rev: str, repo_path: str, tmp: Path):
+    """The module at ``repo_path`` as it was at git revision ``rev`` (loaded from a file in ``tmp``)."""
     try:
-        text = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{MAP_PATH}"], check=True, capture_output=True,
+        text = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{repo_path}"], check=True, capture_output=True,
                               text=True).stdout
     except (OSError, subprocess.CalledProcessError) as e:
-        raise SystemExit(f"cannot read {MAP_PATH} at revision {rev} (needs a git checkout): {e}") from None
-    path = tmp / "voxel_map_old.py"
+        raise SystemExit(f"cannot read {repo_path} at revision {rev} (needs a git checkout): {e}") from None
+    name = Path(repo_path).stem.lstrip("_") + "_old"
+    path = tmp / f"{name}.py"
     path.write_text(text)
-    spec = importlib.util.spec_from_file_location("voxel_map_old", path)
+    spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod  # numba's cache finds the module by name
     spec.loader.exec_module(mod)
     return mod
 
 
-def make_planner(params, map_module=None):
-    """The classical planner of ``params``; with ``map_module``, its map class is that module's."""
+def classical_planner(params, map_module=None, kernels_module=None):
+    """The classical planner of ``params``; with ``map_module``, its map class is that module's; with
+    ``kernels_module``, its ``plan`` calls run on that module's expert kernels (A*, shortening, boxes)."""
+    import e2eplan.expert
+    from e2eplan.expert import _kernels  # noqa: F401 (the attribute swapped below)
     from e2eplan.sim import stage
 
-    planner = stage.make_planner("classical", params)
+    planner = stage.planner_from_params("classical", params)
+    if kernels_module is not None:
+        inner_plan = planner.plan
+
+        def plan(depth, state, goal):
+            current = e2eplan.expert._kernels
+            e2eplan.expert._kernels = kernels_module
+            try:
+                return inner_plan(depth, state, goal)
+            finally:
+                e2eplan.expert._kernels = current
+
+        planner.plan = plan
     if map_module is not None:
         inner_reset = planner.reset
 
@@ -122,7 +143,7 @@ def record(params, worlds: str, names: list[str], n_calls: int, max_episodes: in
     flown = []
     for e in range(max_episodes):
         w, seed = names[e % len(names)], e // len(names)
-        rec = Recorder(make_planner(params))
+        rec = Recorder(classical_planner(params))
         r = fly(stage.find_world(worlds, w).world, rec, seed, fly_settings(params), world_name=w)
         calls += rec.calls
         flown.append(f"{w}#{seed} ({r.end_reason})")
@@ -180,11 +201,11 @@ def fly_episodes(params, worlds: str, names: list[str], n: int, impls: dict, lat
     from e2eplan.sim.loop import fly, fly_settings
 
     out = {}
-    for label, module in impls.items():
+    for label, modules in impls.items():
         rolls = []
         for e in range(n):
             w, seed = names[e % len(names)], e // len(names)
-            r = fly(stage.find_world(worlds, w).world, make_planner(params, module), seed, fly_settings(params),
+            r = fly(stage.find_world(worlds, w).world, classical_planner(params, *modules), seed, fly_settings(params),
                     world_name=w, latency="fixed", latency_ms=float(latency_ms[label]))
             rolls.append(r)
             print(f"  {label}: {w} seed {seed}: {r.end_reason:9s} {r.flight_time:5.1f} s, {r.mean_speed:.2f} m/s, "
@@ -201,6 +222,8 @@ def main() -> None:
     ap.add_argument("--split", default="val", help="worlds the recorded flights fly (calibration: val)")
     ap.add_argument("--calls", type=int, default=300, help="least number of plan calls replayed")
     ap.add_argument("--old-rev", default=OLD_REV, help="git revision of the old voxel_map.py")
+    ap.add_argument("--old-search-rev", default=None,
+                    help="git revision of the old planner's expert kernels (A*, shortening, boxes); default: the current")
     ap.add_argument("--episodes", type=int, default=0, help="closed-loop episodes per implementation (0: none)")
     ap.add_argument("--fly-split", default="test")
     ap.add_argument("--set", dest="overrides", action="append", default=[],
@@ -217,11 +240,13 @@ def main() -> None:
     from e2eplan.world.io import read_worlds
 
     params = load_params(preset=a.preset, overrides=["sim.latency=fixed", "sim.latency_ms=10"] + a.overrides)
-    print(f"classical planner, old ({a.old_rev}) vs current map code ({a.preset} settings, one thread, "
+    search = f", search kernels {a.old_search_rev}" if a.old_search_rev else ""
+    print(f"classical planner, old (map {a.old_rev}{search}) vs current code ({a.preset} settings, one thread, "
           f"load {os.getloadavg()[0]:.2f})")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        old = old_voxel_map(a.old_rev, tmp)
+        old = old_module(a.old_rev, MAP_PATH, tmp)
+        old_kernels = old_module(a.old_search_rev, KERNELS_PATH, tmp) if a.old_search_rev else None
         worlds = a.worlds
         if worlds is None:
             from e2eplan.world import stage as world_stage
@@ -237,9 +262,9 @@ def main() -> None:
         print(f"recorded {sum(c[0] == 'plan' for c in calls)} plan and {sum(c[0] == 'observe' for c in calls)} "
               f"observe calls on {', '.join(flown)} ({time.perf_counter() - t0:.0f} s)")
         # warm-up (numba compilation / cache load of both) on a throwaway pair
-        warm = {"old": make_planner(params, old), "new": make_planner(params)}
+        warm = {"old": classical_planner(params, old, old_kernels), "new": classical_planner(params)}
         replay(calls[:next(i for i, c in enumerate(calls) if c[0] == "plan") + 2], warm)
-        res = replay(calls, {"old": make_planner(params, old), "new": make_planner(params)})
+        res = replay(calls, {"old": classical_planner(params, old, old_kernels), "new": classical_planner(params)})
         lat = res["latency"]
         n = lat["new"]["total"].size
         print(f"replayed {res['plans']} plan calls ({n} timed) and {len(res['observe']['new'])} observe calls; "
@@ -258,7 +283,7 @@ def main() -> None:
             print(f"closed loop: {a.episodes} episodes per implementation on the {a.fly_split} worlds at "
                   f"{params.common.limits.v_max:g} m/s, sim.latency=fixed at each one's p50 "
                   f"(old {p50['old']:.2f} ms, new {p50['new']:.2f} ms)")
-            eps = fly_episodes(params, worlds, fly_names, a.episodes, {"old": old, "new": None}, p50)
+            eps = fly_episodes(params, worlds, fly_names, a.episodes, {"old": (old, old_kernels), "new": (None, None)}, p50)
             for label, rolls in eps.items():
                 reached = sum(r.reached for r in rolls)
                 ft = [r.flight_time for r in rolls if r.reached]

@@ -59,7 +59,7 @@ def episode(job: tuple) -> dict:
     params = load_params(preset=preset, overrides=overrides)
     rec = stage.find_world(worlds, name)
     t0 = time.perf_counter()
-    r = fly(rec.world, stage.make_planner("classical", params), seed, fly_settings(params), world_name=name)
+    r = fly(rec.world, stage.planner_from_params("classical", params), seed, fly_settings(params), world_name=name)
     wall = time.perf_counter() - t0
     return {"world": name, "seed": seed, "rollout": r, "wall_s": wall}
 

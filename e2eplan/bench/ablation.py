@@ -83,7 +83,7 @@ def predict(planner, depth_m: np.ndarray, velocity: np.ndarray, acceleration: np
     return out
 
 
-def run_ablation(planners: dict, data, rows: np.ndarray, worlds: list[World], drone_radius: float, top_k: int) -> Predictions:
+def ablation_predictions(planners: dict, data, rows: np.ndarray, worlds: list[World], drone_radius: float, top_k: int) -> Predictions:
     """``planners``: 'imitation' and 'joint' → LearnedPlanner; ``data`` the dataset (DepthDataset with images)."""
     from e2eplan.train.data import planning_yaw
 

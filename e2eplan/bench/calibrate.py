@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from e2eplan.bench.closed_loop import EpisodeTask, make_planner, run_episode
+from e2eplan.bench.closed_loop import EpisodeTask, planner_for_task, run_episode_task
 from e2eplan.sim.planners.base import PlannerKind
 
 WARM_CALLS = 2
@@ -99,7 +99,7 @@ def latency_by_flight(params, worlds: str, names: list[str], n_calls: int, max_e
         w, seed = names[e % len(names)], e // len(names)
         task = EpisodeTask(os.fspath(worlds), w, PlannerKind.CLASSICAL.value, None, seed, v0, False, params,
                            float(params.common.rho), "measured", float(params.sim.latency_ms))
-        ep = run_episode(task)
+        ep = run_episode_task(task)
         ms.append(np.asarray(ep.rollout.plan_latency_ms, dtype=np.float64))
         flown.append(f"{w}#{seed}")
         if sum(m.size for m in ms) >= n_calls:
@@ -136,7 +136,7 @@ def calibrate_latency(params, worlds, dataset, test_rows: np.ndarray, models: di
             data = read_dataset(dataset, rows=rows)
         task = EpisodeTask(os.fspath(worlds), "", p, models.get(p), 0, float(params.common.limits.v_max), False, params,
                            float(params.common.rho), "none", 0.0)
-        planner = make_planner(task)
+        planner = planner_for_task(task)
         out[p] = _summary(latency_on_images(planner, data, n), f"{data.velocity.shape[0]} test-split images")
     return out
 
@@ -177,7 +177,7 @@ def sweep_calibration(params, worlds: str | os.PathLike, names: list[str], cells
     fixed = float(params.sim.latency_ms)
     tasks = [EpisodeTask(os.fspath(worlds), w, PlannerKind.CLASSICAL.value, None, s, float(v), True, params, float(r),
                          latency, fixed) for v, r in cells for w in names for s in range(seeds)]
-    eps = run_shards(run_episode, tasks, workers=workers, description="calibration episodes", unit="episodes", quiet=quiet)
+    eps = run_shards(run_episode_task, tasks, workers=workers, description="calibration episodes", unit="episodes", quiet=quiet)
     out = []
     for v, r in cells:
         sel = [e for t, e in zip(tasks, eps) if t.speed_limit == float(v) and t.rho == float(r)]

@@ -2,7 +2,7 @@
 
 Episodes are the same for every planner: :func:`e2eplan.sim.loop.fly` draws the start, the goal
 and the camera noise from (``sim.seed``, episode seed) alone. One shard is one episode
-(:func:`run_episode`, a module-level function run by :func:`e2eplan.parallel.run_shards`), and it
+(:func:`run_episode_task`, a module-level function run by :func:`e2eplan.parallel.run_shards`), and it
 depends on its task only, so the rollouts do not depend on ``--workers`` or ``--scheduler`` (with
 ``bench.latency = fixed``; their wall-clock latencies aside). Each worker runs torch on one thread.
 
@@ -115,14 +115,14 @@ def task_params(task: EpisodeTask):
     return params_at_speed(task.params, task.speed_limit, rho=task.rho, latency=task.latency, latency_ms=task.latency_ms)
 
 
-def make_planner(task: EpisodeTask):
+def planner_for_task(task: EpisodeTask):
     """The planner of a task at its speed limit and ρ."""
-    from e2eplan.sim.stage import make_planner as sim_planner
+    from e2eplan.sim.stage import planner_from_params
 
     p = task_params(task)
     kind = PlannerKind(task.planner)
     if kind is PlannerKind.CLASSICAL:
-        return sim_planner(kind, p)
+        return planner_from_params(kind, p)
     from e2eplan.sim.planners.learned import learned_planner
 
     return learned_planner(kind, p.common, p.bench, task.model, v_max=task.speed_limit, rho=p.common.rho)
@@ -165,7 +165,7 @@ def speed_summary(world: World, r: Rollout, *, open_clearance: float, edge: floa
     return float(speed.max()), float(speed[sel].mean()) if sel.any() else float("nan")
 
 
-def run_episode(task: EpisodeTask) -> Episode:
+def run_episode_task(task: EpisodeTask) -> Episode:
     """Fly one task's episode and attribute its contact or near miss and its timeout (shard function)."""
     import time
 
@@ -176,7 +176,7 @@ def run_episode(task: EpisodeTask) -> Episode:
     torch.set_num_threads(1)
     world = world_of(task.worlds, task.world)
     params = task_params(task)
-    planner = make_planner(task)
+    planner = planner_for_task(task)
     warm_up(planner, world, params, (task.planner, task.model))
     t0 = time.perf_counter()
     rollout = fly(world, planner, task.seed, fly_settings(params), world_name=task.world)

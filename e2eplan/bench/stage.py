@@ -65,7 +65,7 @@ def _model_info(path, what: str):
     return mf.mode, int(arch["k"]), int(arch["n_points"]), mf.arrays["primitives"], trained_common(mf)
 
 
-def check_inputs(params: Params, worlds, dataset, primitives, model, baseline) -> Inputs:
+def check_bench_inputs(params: Params, worlds, dataset, primitives, model, baseline) -> Inputs:
     """Refuse inputs that do not belong together (ArtifactError, one line naming file and setting)."""
     from e2eplan.artifacts import open_artifact, require_attr_match, require_built_from, require_same_library
     from e2eplan.bench.ablation import split_test_rows
@@ -99,7 +99,7 @@ def check_inputs(params: Params, worlds, dataset, primitives, model, baseline) -
     return Inputs(test_rows=rows, test_worlds=test_worlds)
 
 
-def run_ablation(params: Params, worlds, dataset, model, baseline, rows: np.ndarray, out: Path) -> Path:
+def write_ablation(params: Params, worlds, dataset, model, baseline, rows: np.ndarray, out: Path) -> Path:
     from e2eplan.bench import ablation
     from e2eplan.bench.io import write_predictions
     from e2eplan.render.dataset_io import read_dataset
@@ -115,7 +115,7 @@ def run_ablation(params: Params, worlds, dataset, model, baseline, rows: np.ndar
             planner = load_learned(path, top_k=b.top_k, optimize=True, gate=gate)[0]
             planner.arrival = False  # the table judges the network's cubes, not the arrival corridor
             planners[name + suffix] = planner
-    pred = ablation.run_ablation(planners, data, np.arange(rows.size), world_list, params.common.drone_radius, b.top_k)
+    pred = ablation.ablation_predictions(planners, data, np.arange(rows.size), world_list, params.common.drone_radius, b.top_k)
     pred.sample = rows.astype(np.int64)
     return write_predictions(out / PREDICTIONS, pred, config=stage_config(params, "common", "bench"),
                              inputs={"dataset": dataset, "worlds": worlds, "model": model, "baseline": baseline})
@@ -130,14 +130,14 @@ def run_closed_loop(params: Params, worlds, model, baseline, test_worlds: list[s
                     scheduler: str | None, quiet: bool, latency: dict[str, dict] | None = None) -> Path:
     """The closed loop into ``out/rollouts.h5``; ``latency``: the calibration record (planner →
     {latency_fixed_ms, …}) whose figures the episodes fly with ``bench.latency = fixed``."""
-    from e2eplan.bench.closed_loop import episode_tasks, run_episode
+    from e2eplan.bench.closed_loop import episode_tasks, run_episode_task
     from e2eplan.bench.io import write_rollouts
     from e2eplan.parallel import run_shards
 
     latency = latency or {}
     tasks = episode_tasks(params, os.fspath(worlds), test_worlds, model_paths(params, model, baseline),
                           {p: float(r["latency_fixed_ms"]) for p, r in latency.items()})
-    episodes = run_shards(run_episode, tasks, workers=workers, scheduler=scheduler, description="bench episodes",
+    episodes = run_shards(run_episode_task, tasks, workers=workers, scheduler=scheduler, description="bench episodes",
                           unit="episodes", quiet=quiet)
     return write_rollouts(out / ROLLOUTS, episodes, body_radius=params.sim.quadrotor.body_radius,
                           config=stage_config(params, "common", "record_experts", "sim", "bench"),
@@ -151,7 +151,7 @@ def main(params: Params, worlds, dataset, primitives, model, baseline, out, *, w
 
     out = check_out_folder(out, {"--worlds": worlds, "--dataset": dataset, "--primitives": primitives,
                                  "--model": model, "--baseline": baseline}, OUTPUTS)
-    inputs = check_inputs(params, worlds, dataset, primitives, model, baseline)
+    inputs = check_bench_inputs(params, worlds, dataset, primitives, model, baseline)
     with atomic_folder(out) as tmp:
         build(params, worlds, dataset, model, baseline, inputs, tmp, workers=workers, scheduler=scheduler, quiet=quiet)
     return out / METRICS
@@ -167,7 +167,7 @@ def build(params: Params, worlds, dataset, model, baseline, inputs: Inputs, out:
     from e2eplan.bench.report import write_report
 
     t0 = time.perf_counter()
-    pred_path = run_ablation(params, worlds, dataset, model, baseline, inputs.test_rows, out)
+    pred_path = write_ablation(params, worlds, dataset, model, baseline, inputs.test_rows, out)
     t1 = time.perf_counter()
     latency = {}
     if params.bench.latency == "fixed" and params.bench.episodes_per_world:

@@ -260,7 +260,7 @@ def episode_seed(seed: int, world_index: int, episode_index: int) -> np.random.S
     return np.random.SeedSequence([int(seed), int(world_index), int(episode_index)])
 
 
-def run_episode(world: World, grid: OccupancyGrid, cfg: RecordExpertsConfig, settings: PlannerSettings,
+def record_expert_episode(world: World, grid: OccupancyGrid, cfg: RecordExpertsConfig, settings: PlannerSettings,
                 world_index: int, episode_index: int, timings: dict[str, float] | None = None) -> EpisodeResult:
     """Fly one receding-horizon episode (see the module docstring); deterministic in its seed."""
     rng = np.random.default_rng(episode_seed(cfg.seed, world_index, episode_index))

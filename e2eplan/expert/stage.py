@@ -22,7 +22,7 @@ from e2eplan.expert.config import RecordExpertsConfig
 from e2eplan.expert.grid import build_grid
 from e2eplan.expert.io import SPLIT_CODES, ExpertTable, write_experts
 from e2eplan.expert.perturb import PERTURBED_STEP, perturb_episode
-from e2eplan.expert.planner import PlannerSettings, run_episode
+from e2eplan.expert.planner import PlannerSettings, record_expert_episode
 from e2eplan.geometry import World
 from e2eplan.parallel import episode_runs, run_shards
 from e2eplan.world.io import read_worlds
@@ -106,7 +106,7 @@ def record_shard(shard: Shard) -> ShardResult:
     tables, failures, perturbed = [], Counter(), {"attempted": 0, "recorded": 0, "failures": Counter()}
     attempted = reached = 0
     for e in shard.episodes:
-        ep = run_episode(world, grid, cfg, st, shard.world_index, e, timings)
+        ep = record_expert_episode(world, grid, cfg, st, shard.world_index, e, timings)
         attempted += ep.attempted
         reached += int(ep.reached)
         failures.update(ep.failures)

@@ -69,7 +69,7 @@ def sample_labels(table: ExpertTable, assignment: np.ndarray) -> dict[str, np.nd
 # --------------------------------------------------------------------------- input checks
 
 
-def check_inputs(
+def check_render_inputs(
     params: Params,
     worlds: str | os.PathLike,
     experts: str | os.PathLike,
@@ -192,7 +192,7 @@ def main(
     n_worlds = _count_worlds(worlds)
     table, expert_attrs = read_experts(experts)
     lib = read_primitives(primitives)
-    check_inputs(params, worlds, experts, primitives, table, expert_attrs, lib, n_worlds)
+    check_render_inputs(params, worlds, experts, primitives, table, expert_attrs, lib, n_worlds)
     data = sample_labels(table, lib.assignment)
     inputs = {"worlds": worlds, "experts": experts, "primitives": primitives}
     return write_samples(params, out, data, worlds, k=lib.k, inputs=inputs,

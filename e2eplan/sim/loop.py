@@ -69,7 +69,12 @@ from e2eplan.geometry import World
 from e2eplan.render.camera import Camera, augment_depth
 from e2eplan.sim.brake import brake_along, hover_trajectory, stopping_trajectory  # noqa: F401  (re-exported)
 from e2eplan.sim.config import Latency, SimConfig
-from e2eplan.sim.planners.base import PlanOutcome, Planner, Trajectory, VehicleState
+from e2eplan.sim.planners.base import (
+    LoopPlanner,
+    ReplanOutcome,
+    Trajectory,
+    VehicleState,
+)
 from e2eplan.sim.rollout import ACTIONS, BRAKES, END_REASONS, Rollout  # noqa: F401  (re-exported)
 from e2eplan.sim.tracker import Tracker, TrackResult, track  # noqa: F401  (re-exported)
 
@@ -176,7 +181,7 @@ class Takeover:
     """``planner.safe_until`` of the current trajectory (failed calls)."""
 
 
-def take_over(out: PlanOutcome, traj: Trajectory, braking: bool, t: float, planner: Planner, sim: SimConfig,
+def take_over(out: ReplanOutcome, traj: Trajectory, braking: bool, t: float, planner: LoopPlanner, sim: SimConfig,
               acc_max: float) -> Takeover:
     """The reference after the result ``out`` takes over at time t from ``traj`` (``braking``: a brake)."""
     if out.ok and out.trajectory is not None:
@@ -197,7 +202,7 @@ class _Pending:
     row: int
     step: int
     """Physics step of the takeover."""
-    outcome: PlanOutcome
+    outcome: ReplanOutcome
 
 
 class _PlanLog:
@@ -210,7 +215,7 @@ class _PlanLog:
         self.parts: dict[str, list[float]] = {p: [] for p in parts}
         self.N = int(pieces)
 
-    def add(self, t: float, out: PlanOutcome, used_ms: float, state_time: float) -> int:
+    def add(self, t: float, out: ReplanOutcome, used_ms: float, state_time: float) -> int:
         r, N = self.rows, self.N
         ok_traj = out.trajectory if out.ok and out.trajectory is not None and out.trajectory.durations.shape[0] == N else None
         for key, value in (("time", t), ("latency", float(out.latency_ms.get("total", 0.0))), ("used", used_ms),
@@ -245,7 +250,7 @@ class _PlanLog:
                     plan_brake=list(r["brake"]), plan_brake_deviation=f("deviation"), plan_safe_until=f("safe_until"))
 
 
-def fly(world: World, planner: Planner, seed: int, settings: FlySettings, *, world_name: str = "",
+def fly(world: World, planner: LoopPlanner, seed: int, settings: FlySettings, *, world_name: str = "",
         latency: str | Latency | None = None, latency_ms: float | None = None) -> Rollout:
     """Fly one episode (see the module docstring); ``latency`` / ``latency_ms`` override
     ``settings.sim.latency`` / ``latency_ms`` (the bench's calibrated figure per planner)."""

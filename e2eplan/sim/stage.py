@@ -15,7 +15,7 @@ from e2eplan.configlib import stage_config
 from e2eplan.errors import ConfigError, E2eplanError
 from e2eplan.sim.config import LATENCIES, Latency
 from e2eplan.sim.loop import fly, fly_settings
-from e2eplan.sim.planners.base import PLANNERS, Planner, PlannerKind
+from e2eplan.sim.planners.base import PLANNERS, LoopPlanner, PlannerKind
 from e2eplan.world.io import WorldRecord, read_worlds
 
 if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
@@ -32,7 +32,7 @@ def find_world(worlds: str | os.PathLike, name: str) -> WorldRecord:
     raise E2eplanError(f"{worlds}: no world named {name!r} (there: {shown})")
 
 
-def make_planner(kind: str | PlannerKind, params: Params, model: str | os.PathLike | None = None) -> Planner:
+def planner_from_params(kind: str | PlannerKind, params: Params, model: str | os.PathLike | None = None) -> LoopPlanner:
     """The planner to fly: 'classical' here; the learned ones are wired by the benchmark's package."""
     try:
         kind = PlannerKind(kind)
@@ -49,7 +49,7 @@ def make_planner(kind: str | PlannerKind, params: Params, model: str | os.PathLi
         from e2eplan.model import LearnedPlanner  # noqa: F401  (the train issue's package)
     except ImportError:
         raise E2eplanError(f"planner {kind.value!r} needs e2eplan.model, which this build does not have; "
-                           "the bench wires LearnedPlanner into e2eplan.sim.planners.learned.PlanningFramePlanner") from None
+                           "the bench wires LearnedPlanner into e2eplan.sim.planners.learned.PlanningFrameAdapter") from None
     from e2eplan.sim.planners.learned import learned_planner  # the bench's wiring: the model file alone suffices
 
     return learned_planner(kind, params.common, params.bench, model)
@@ -80,7 +80,7 @@ def main(params: Params, worlds: str | os.PathLike, world: str, planner: str, se
 
     params = with_latency(params, latency, latency_ms)
     rec = find_world(worlds, world)
-    pl = make_planner(planner, params, model)
+    pl = planner_from_params(planner, params, model)
     rollout = fly(rec.world, pl, seed, fly_settings(params), world_name=rec.name)
     inputs: dict[str, str | os.PathLike] = {"worlds": worlds}
     if model is not None:

@@ -1,6 +1,6 @@
 """Samples of one split in memory, with each sample's obstacles in its local frame (DESIGN §6, §7).
 
-Order of calls: :func:`check_inputs` (dataset, primitives and worlds belong together) →
+Order of calls: :func:`check_dataset` (dataset, primitives and worlds belong together) →
 :func:`primitive_mask` (which primitives the network may choose) → :func:`load_split` per split
 → :class:`SampleSet` batches.
 
@@ -103,7 +103,7 @@ def _inputs_attr(path: str | os.PathLike, schema) -> tuple[dict, str]:
         return json.loads(f.attrs.get("inputs", "{}")), str(f.attrs.get("content_sha256", ""))
 
 
-def check_inputs(dataset: str | os.PathLike, lib: PrimitiveLibrary, worlds: str | os.PathLike, *, pieces: int, lam: int, horizon: float) -> None:
+def check_dataset(dataset: str | os.PathLike, lib: PrimitiveLibrary, worlds: str | os.PathLike, *, pieces: int, lam: int, horizon: float) -> None:
     """Refuse inputs that do not belong together, naming the setting (one-line ArtifactError).
 
     The library must have the dataset's K and Nλ and be the very primitives file the dataset was
@@ -145,7 +145,7 @@ def _camera_of(dataset: str | os.PathLike) -> Camera:
 
 
 def check_datasets(datasets: list, lib: PrimitiveLibrary, worlds: str | os.PathLike, *, pieces: int, lam: int, horizon: float) -> None:
-    """:func:`check_inputs` for several datasets trained on together (``train --dataset A --dataset B``):
+    """:func:`check_dataset` for several datasets trained on together (``train --dataset A --dataset B``):
     each against the library and the worlds; all with the first one's camera; train and val
     samples in the union."""
     if not datasets:

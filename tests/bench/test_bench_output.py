@@ -52,14 +52,14 @@ def test_an_out_holding_an_input_is_refused_before_any_work(bench_data, tmp_path
     shutil.copy(bench_data["model"], model)
     before = model.read_bytes()
     called = []
-    orig = stage.check_inputs
-    stage.check_inputs = lambda *a, **k: called.append(1) or orig(*a, **k)
+    orig = stage.check_bench_inputs
+    stage.check_bench_inputs = lambda *a, **k: called.append(1) or orig(*a, **k)
     try:
         with pytest.raises(ConfigError, match=r"--out .*bench: holds the --model input .*rollouts\.h5"):
             stage.main(bench_params(), bench_data["worlds"], bench_data["dataset"], bench_data["primitives"], model,
                        bench_data["baseline"], out, quiet=True)
     finally:
-        stage.check_inputs = orig
+        stage.check_bench_inputs = orig
     assert not called and model.read_bytes() == before and sorted(os.listdir(out)) == ["rollouts.h5"]
     assert _siblings(out) == []
 

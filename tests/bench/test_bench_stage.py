@@ -185,7 +185,7 @@ def test_report_and_plots(bench_run):
 def test_same_rollouts_for_any_worker_count(bench_data, bench_run):
     """The session's benchmark ran with one worker; its main learned and classical episodes flown
     again by two worker processes are identical (latencies aside)."""
-    from e2eplan.bench.closed_loop import EpisodeTask, run_episode
+    from e2eplan.bench.closed_loop import EpisodeTask, run_episode_task
     from e2eplan.bench.io import read_rollouts
     from e2eplan.parallel import run_shards
 
@@ -194,7 +194,7 @@ def test_same_rollouts_for_any_worker_count(bench_data, bench_run):
     one = [e for e in read_rollouts(bench_run / "rollouts.h5") if not e.sweep and e.rollout.planner in ("learned", "classical")]
     tasks = [EpisodeTask(str(d["worlds"]), e.rollout.world, e.rollout.planner, str(d["model"]), e.rollout.seed, e.speed_limit, False, p,
                          e.rho, e.latency, e.latency_fixed_ms) for e in one]
-    two = run_shards(run_episode, tasks, workers=2, quiet=True)
+    two = run_shards(run_episode_task, tasks, workers=2, quiet=True)
     assert len(one) == 2
     for a, b in zip(one, two):
         assert a.rollout.planner == b.rollout.planner and a.rollout.seed == b.rollout.seed

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from e2eplan.bench.closed_loop import EpisodeTask, episode_tasks, make_planner
+from e2eplan.bench.closed_loop import EpisodeTask, episode_tasks, planner_for_task
 from e2eplan.bench.config import sweep_rho_at
 from e2eplan.traj import minco
 from tests.bench.bench_cases import bench_params
@@ -70,11 +70,11 @@ def test_both_planners_fly_the_points_rho(bench_data):
     file's), the classical planner's settings too."""
     d = bench_data
     p = bench_params()
-    pl = make_planner(EpisodeTask(str(d["worlds"]), "", "learned", str(d["model"]), 0, 8.0, True, p, 640.0))
+    pl = planner_for_task(EpisodeTask(str(d["worlds"]), "", "learned", str(d["model"]), 0, 8.0, True, p, 640.0))
     assert pl.planner.rho == 640.0 and pl.rho == 640.0 and pl.planner.limits.v_max == 8.0
-    again = make_planner(EpisodeTask(str(d["worlds"]), "", "learned", str(d["model"]), 0, 4.0, False, p, None))
+    again = planner_for_task(EpisodeTask(str(d["worlds"]), "", "learned", str(d["model"]), 0, 4.0, False, p, None))
     assert again.planner.rho == p.common.rho and pl.planner.rho == 640.0  # no state shared between planners
-    cl = make_planner(EpisodeTask(str(d["worlds"]), "", "classical", None, 0, 8.0, True, p, 640.0))
+    cl = planner_for_task(EpisodeTask(str(d["worlds"]), "", "classical", None, 0, 8.0, True, p, 640.0))
     assert cl.settings.rho == 640.0 and cl.settings.limits.v_max == 8.0
 
 

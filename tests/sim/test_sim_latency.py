@@ -20,7 +20,7 @@ from e2eplan.sim.loop import (
     resolve_latency,
     stopping_trajectory,
 )
-from e2eplan.sim.planners.base import PlannerBase, PlanOutcome, Trajectory
+from e2eplan.sim.planners.base import LoopPlannerBase, ReplanOutcome, Trajectory
 from e2eplan.traj import minco
 from tests.sim.sim_cases import params
 
@@ -51,7 +51,7 @@ def _seed_along_x(world, s) -> int:
     raise AssertionError("no seed crosses along +x")
 
 
-class Cruiser(PlannerBase):
+class Cruiser(LoopPlannerBase):
     """Cruises at SPEED along the start → goal line; once the image shows a return at flight height
     within SENSE ahead of the camera (a sensor of that range), brakes from the given state at
     BRAKE_ACC and keeps that stop. Records what each call was given."""
@@ -83,14 +83,14 @@ class Cruiser(PlannerBase):
         if self.stop is None and self.ahead(depth, state) < SENSE:
             self.stop = stopping_trajectory(state.head, state.time, BRAKE_ACC)
         if self.stop is not None:
-            return PlanOutcome(self.stop, True, objective=1.0, latency_ms={"total": 0.1})
+            return ReplanOutcome(self.stop, True, objective=1.0, latency_ms={"total": 0.1})
         T = 1.0
         v_along = float(state.velocity @ self.heading)
         tail = np.zeros((3, 3))
         tail[0] = state.position + 0.5 * (v_along + SPEED) * T * self.heading
         tail[1] = SPEED * self.heading
         c = minco.coefficients(state.head, tail, np.zeros((0, 3)), np.array([T]))
-        return PlanOutcome(Trajectory(c, np.array([T]), state.time), True, objective=1.0, latency_ms={"total": 0.1})
+        return ReplanOutcome(Trajectory(c, np.array([T]), state.time), True, objective=1.0, latency_ms={"total": 0.1})
 
 
 def _cruise(latency_ms: float, **kw):

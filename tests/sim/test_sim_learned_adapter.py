@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from e2eplan.frames import yaw_quaternion
-from e2eplan.sim.planners.base import Planner, Trajectory, VehicleState
-from e2eplan.sim.planners.learned import PlanningFramePlanner
+from e2eplan.sim.planners.base import LoopPlanner, Trajectory, VehicleState
+from e2eplan.sim.planners.learned import PlanningFrameAdapter
 from e2eplan.traj import minco
 
 
@@ -38,8 +38,8 @@ def test_adapter_moves_state_goal_and_trajectory_between_frames():
                          acceleration=np.array([0.3, -0.2, 0.0]), quaternion=yaw_quaternion(yaw), yaw=yaw)
     goal = np.array([30.0, 4.0, 2.0])
     fake = FakeModel()
-    pl = PlanningFramePlanner(fake, name="learned", horizon=8.0, rho=10.0)
-    assert isinstance(pl, Planner)
+    pl = PlanningFrameAdapter(fake, name="learned", horizon=8.0, rho=10.0)
+    assert isinstance(pl, LoopPlanner)
     out = pl.plan(np.full((96, 160), 20.0, np.float32), state, goal)
     assert out.ok and out.trajectory.t0 == 4.0
     v, a, g = fake.seen[0]
@@ -58,7 +58,7 @@ def test_adapter_moves_state_goal_and_trajectory_between_frames():
 def test_adapter_reports_a_failed_model_call():
     state = VehicleState(time=0.0, position=np.array([3.0, 4.0, 1.5]), velocity=np.zeros(3), acceleration=np.zeros(3),
                          quaternion=yaw_quaternion(0.0), yaw=0.0)
-    out = PlanningFramePlanner(FakeModel(ok=False), name="learned", horizon=8.0, rho=10.0).plan(
+    out = PlanningFrameAdapter(FakeModel(ok=False), name="learned", horizon=8.0, rho=10.0).plan(
         np.full((96, 160), 20.0, np.float32), state, np.array([9.0, 4.0, 1.5]))
     assert not out.ok and out.trajectory is None and np.isnan(out.objective) and out.reason == "not_ok"
 
@@ -81,7 +81,7 @@ def test_a_goal_closer_than_the_horizon_is_passed_itself():
     state = _state()
     goal = state.position + np.array([2.0, -1.0, 0.3])  # 2.3 m: closer than the 8 m horizon
     fake = FakeModel()
-    out = PlanningFramePlanner(fake, name="learned", horizon=8.0, rho=10.0).plan(np.full((96, 160), 20.0, np.float32), state, goal)
+    out = PlanningFrameAdapter(fake, name="learned", horizon=8.0, rho=10.0).plan(np.full((96, 160), 20.0, np.float32), state, goal)
     R = np.array([[np.cos(0.7), -np.sin(0.7), 0], [np.sin(0.7), np.cos(0.7), 0], [0, 0, 1]])
     assert np.allclose(R @ fake.seen[0][2] + state.position, goal)
     assert np.allclose(out.trajectory.at(out.trajectory.t_end), goal)
@@ -106,7 +106,7 @@ def test_the_capture_pose_reaches_a_model_that_takes_camera_pose():
     # the plan is made for a state 1.6 m ahead of (and turned from) where the image was taken
     state = _state(position=(4.6, 4.0, 1.5), yaw=0.3, camera_position=(3.0, 4.0, 1.5), camera_yaw=0.1)
     model = PosedModel()
-    PlanningFramePlanner(model, name="learned", horizon=8.0, rho=10.0).plan(np.full((96, 160), 20.0, np.float32), state,
+    PlanningFrameAdapter(model, name="learned", horizon=8.0, rho=10.0).plan(np.full((96, 160), 20.0, np.float32), state,
                                                                           np.array([30.0, 4.0, 2.0]))
     R, t = model.poses[0]
     R_ref, t_ref = gate.optical_from_planning(state.camera_position, state.camera_quaternion, state.position, state.yaw)
@@ -117,13 +117,13 @@ def test_the_capture_pose_reaches_a_model_that_takes_camera_pose():
     fwd_plan = np.array([np.cos(0.1 - 0.3), np.sin(0.1 - 0.3), 0.0])
     assert np.allclose(R @ fwd_plan, [0.0, 0.0, 1.0], atol=1e-12)
     # a model without the keyword is called without it (FakeModel would raise TypeError otherwise)
-    assert PlanningFramePlanner(FakeModel(), name="l", horizon=8.0, rho=1.0).plan(
+    assert PlanningFrameAdapter(FakeModel(), name="l", horizon=8.0, rho=1.0).plan(
         np.full((96, 160), 20.0, np.float32), state, np.array([30.0, 4.0, 2.0])).ok
 
 
 @pytest.mark.parametrize("reason, expected", [("gate", "gate"), ("not_converged", "not_converged"), ("", "not_ok")])
 def test_failure_reasons_pass_through(reason, expected):
-    out = PlanningFramePlanner(PosedModel(ok=False, reason=reason), name="learned", horizon=8.0, rho=10.0).plan(
+    out = PlanningFrameAdapter(PosedModel(ok=False, reason=reason), name="learned", horizon=8.0, rho=10.0).plan(
         np.full((96, 160), 20.0, np.float32), _state(), np.array([30.0, 4.0, 2.0]))
     assert not out.ok and out.trajectory is None and out.reason == expected
 
@@ -143,7 +143,7 @@ def test_safe_until_checks_the_rest_against_the_newest_image_in_its_capture_pose
     r = 0.25
     # self_radius covers the samples near the camera whose sphere is not yet in the view
     gate = gate_mod.DepthGate(cam, gate_mod.GateSettings(radius=r, self_radius=0.6, dt=0.04))
-    pl = PlanningFramePlanner(FakeModel(), name="learned", horizon=8.0, rho=10.0, gate=gate)
+    pl = PlanningFrameAdapter(FakeModel(), name="learned", horizon=8.0, rho=10.0, gate=gate)
     tr = _straight()
     assert pl.safe_until(tr, 2.0) == tr.t_end  # no image yet: nothing to check against (the default)
     wall = 5.0
@@ -176,7 +176,7 @@ def test_a_new_plan_of_a_model_without_a_gate_is_verified_by_the_adapters():
     gate = gate_mod.DepthGate(cam, gate_mod.GateSettings(radius=0.25, self_radius=0.6))
     state = VehicleState(time=0.0, position=np.array([3.0, 4.0, 1.5]), velocity=np.zeros(3), acceleration=np.zeros(3),
                          quaternion=yaw_quaternion(0.0), yaw=0.0)
-    pl = PlanningFramePlanner(FakeModel(), name="learned", horizon=8.0, rho=10.0, gate=gate)
+    pl = PlanningFrameAdapter(FakeModel(), name="learned", horizon=8.0, rho=10.0, gate=gate)
     goal = np.array([9.0, 4.0, 1.5])  # 6 m ahead
     out = pl.plan(np.full(cam.shape, 4.0, np.float32), state, goal)  # a wall 4 m ahead: the plan crosses it
     assert not out.ok and out.reason == "gate" and out.latency_ms["gate"] > 0

@@ -19,7 +19,7 @@ from e2eplan.sim.loop import (
     fly_settings,
     stopping_trajectory,
 )
-from e2eplan.sim.planners.base import PlannerBase, PlanOutcome, Trajectory
+from e2eplan.sim.planners.base import LoopPlannerBase, ReplanOutcome, Trajectory
 from e2eplan.sim.planners.classical import ClassicalPlanner
 from e2eplan.traj import minco
 from tests.sim.sim_cases import easy_world, params
@@ -64,7 +64,7 @@ def test_same_seed_same_rollout(classical_twice):
     assert (a.flight_time, a.min_clearance, a.end_reason) == (b.flight_time, b.min_clearance, b.end_reason)
 
 
-class Failing(PlannerBase):
+class Failing(LoopPlannerBase):
     """Flies a trajectory bending to the side of the goal from the first call, then fails every
     call; the first trajectory is verified to its end until ``unsafe_after`` s, then only up to
     ``verified_until`` s. Records the depth images and states it is given."""
@@ -95,8 +95,8 @@ class Failing(PlannerBase):
             T = np.array([2.0, 2.0])
             c = minco.coefficients(state.head, tail, q, T)
             self.first = Trajectory(c, T, state.time)
-            return PlanOutcome(self.first, True, objective=1.0, latency_ms={"work": 0.1, "total": 0.1})
-        return PlanOutcome(None, False, "no_path", latency_ms={"work": 0.1, "total": 0.2})
+            return ReplanOutcome(self.first, True, objective=1.0, latency_ms={"work": 0.1, "total": 0.1})
+        return ReplanOutcome(None, False, "no_path", latency_ms={"work": 0.1, "total": 0.2})
 
     def safe_until(self, trajectory, t_from):
         if trajectory is self.first and t_from >= self.unsafe_after:
@@ -176,9 +176,9 @@ def test_take_over_keeps_only_a_plan_verified_to_its_end_and_brakes_inside_the_v
     tail = np.array([[12.0, 3.0, 2], [0, 0, 0], [0, 0, 0]])
     T = np.array([2.0, 2.0])
     traj = Trajectory(minco.coefficients(head, tail, np.array([[6.0, 0.5, 2.0]]), T), T, 1.0)
-    fail = PlanOutcome(None, False, "gate")
+    fail = ReplanOutcome(None, False, "gate")
 
-    class Verifier(PlannerBase):
+    class Verifier(LoopPlannerBase):
         def __init__(self, until):
             self.until = until
 
@@ -186,7 +186,7 @@ def test_take_over_keeps_only_a_plan_verified_to_its_end_and_brakes_inside_the_v
             return self.until
 
     new = Trajectory(traj.coeffs, traj.durations, 2.0)
-    assert take_over(PlanOutcome(new, True, objective=1.0), traj, True, 2.0, Verifier(0.0), sim, 8.0).trajectory is new
+    assert take_over(ReplanOutcome(new, True, objective=1.0), traj, True, 2.0, Verifier(0.0), sim, 8.0).trajectory is new
     to = take_over(fail, traj, False, 2.0, Verifier(traj.t_end), sim, 8.0)
     assert (to.action, to.brake, to.trajectory, to.braking) == ("keep", "", traj, False)
     to = take_over(fail, traj, True, 2.0, Verifier(traj.t_end), sim, 8.0)
@@ -205,14 +205,14 @@ def test_take_over_keeps_only_a_plan_verified_to_its_end_and_brakes_inside_the_v
 
 
 def test_planner_base_trajectory_safe_follows_safe_until():
-    class Half(PlannerBase):
+    class Half(LoopPlannerBase):
         def safe_until(self, trajectory, t_from):
             return 0.5 * (t_from + trajectory.t_end)
 
     tr = Trajectory(np.zeros((1, 6, 3)), np.array([2.0]), 1.0)
     assert not Half().trajectory_safe(tr, 1.0)
-    assert PlannerBase().trajectory_safe(tr, 1.0) and PlannerBase().safe_until(tr, 1.5) == tr.t_end
-    assert not PlannerBase().trajectory_safe(tr, 3.0) and PlannerBase().safe_until(tr, 3.5) == 3.5
+    assert LoopPlannerBase().trajectory_safe(tr, 1.0) and LoopPlannerBase().safe_until(tr, 1.5) == tr.t_end
+    assert not LoopPlannerBase().trajectory_safe(tr, 3.0) and LoopPlannerBase().safe_until(tr, 3.5) == 3.5
 
 
 def test_look_direction_turns_by_turns_once_stuck_and_keeps_the_goal_otherwise():
@@ -237,7 +237,7 @@ def test_look_direction_turns_by_turns_once_stuck_and_keeps_the_goal_otherwise()
     assert step > 0
 
 
-class BlockedAhead(PlannerBase):
+class BlockedAhead(LoopPlannerBase):
     """Fails while its planning frame faces the goal (within ``cone_deg``), as a planner does whose
     view ahead is blocked; facing elsewhere it plans a short stop 0.2 m ahead in that frame."""
 
@@ -255,12 +255,12 @@ class BlockedAhead(PlannerBase):
         d = goal - state.position
         off = wrap_angle(state.yaw - np.arctan2(d[1], d[0]))
         if abs(off) < self.cone:
-            return PlanOutcome(None, False, "no_path", latency_ms={"work": 0.1, "total": 0.1})
+            return ReplanOutcome(None, False, "no_path", latency_ms={"work": 0.1, "total": 0.1})
         self.ok_yaws.append(float(off))
         tail = np.zeros((3, 3))
         tail[0] = state.position + 0.2 * np.array([np.cos(state.yaw), np.sin(state.yaw), 0.0])
         c = minco.coefficients(state.head, tail, np.zeros((0, 3)), np.array([1.0]))
-        return PlanOutcome(Trajectory(c, np.array([1.0]), state.time), True, None, objective=1.0,
+        return ReplanOutcome(Trajectory(c, np.array([1.0]), state.time), True, None, objective=1.0,
                            latency_ms={"work": 0.1, "total": 0.1})
 
 

@@ -1,8 +1,8 @@
 """The planner interface of the closed loop, and the pieces every planner shares.
 
-A planner (:class:`Planner`, structural) is called by :func:`e2eplan.sim.loop.fly` at the
+A planner (:class:`LoopPlanner`, structural) is called by :func:`e2eplan.sim.loop.fly` at the
 replanning rate with the newest depth image, the vehicle's state and the global goal, and
-returns a :class:`PlanOutcome`: a world-frame trajectory to track from now, or a failure, with
+returns a :class:`ReplanOutcome`: a world-frame trajectory to track from now, or a failure, with
 the latency of each part of the call. Episode-scoped state (a map) is cleared by ``reset``.
 Frames: everything the loop hands over and takes back is in the world frame; the planning frame
 (DESIGN §2) of a call is ``(state.position, state.yaw)``, and :func:`state_in_planning` and
@@ -32,7 +32,7 @@ class VehicleState:
     reference predicts for the moment the new plan takes over (``time``), while the depth image was
     taken earlier, at ``camera_position`` / ``camera_quaternion`` (the body's pose at the replan
     tick). Without latency they coincide up to the tracking error. Observed frames
-    (``Planner.observe``) carry the body's simulated state at the frame.
+    (``LoopPlanner.observe``) carry the body's simulated state at the frame.
     """
 
     time: float
@@ -106,7 +106,7 @@ class Trajectory:
 
 
 @dataclass
-class PlanOutcome:
+class ReplanOutcome:
     """What a planner returns for one call."""
 
     trajectory: Trajectory | None
@@ -122,8 +122,8 @@ class PlanOutcome:
 
 
 @runtime_checkable
-class Planner(Protocol):
-    """The interface :func:`e2eplan.sim.loop.fly` flies (structural; see :class:`PlannerBase`)."""
+class LoopPlanner(Protocol):
+    """The interface :func:`e2eplan.sim.loop.fly` flies (structural; see :class:`LoopPlannerBase`)."""
 
     name: str
     """Written to the rollout's ``planner`` attribute."""
@@ -138,7 +138,7 @@ class Planner(Protocol):
         """A depth image (H, W) m taken between replans (a mapping planner fuses it)."""
         ...
 
-    def plan(self, depth: np.ndarray, state: VehicleState, goal: np.ndarray) -> PlanOutcome:
+    def plan(self, depth: np.ndarray, state: VehicleState, goal: np.ndarray) -> ReplanOutcome:
         """Depth (H, W) m (no return = far; never NaN), the state and the global goal (3,) world."""
         ...
 
@@ -152,8 +152,8 @@ class Planner(Protocol):
         ...
 
 
-class PlannerBase:
-    """Defaults for the optional parts of :class:`Planner`: nothing to reset or fuse, and nothing to
+class LoopPlannerBase:
+    """Defaults for the optional parts of :class:`LoopPlanner`: nothing to reset or fuse, and nothing to
     check a trajectory against (``safe_until`` is its end while some of it is left: kept while it
     lasts); ``trajectory_safe`` from ``safe_until``."""
 

@@ -31,14 +31,21 @@ from e2eplan.expert.planner import PlannerSettings, corridor_problem
 from e2eplan.expert.verify import dense_samples, limit_violation
 from e2eplan.render.camera import Camera
 from e2eplan.sim.config import ClassicalConfig
-from e2eplan.sim.planners.base import PlanOutcome, PlannerBase, Stopwatch, Trajectory, VehicleState, local_goal
+from e2eplan.sim.planners.base import (
+    LoopPlannerBase,
+    ReplanOutcome,
+    Stopwatch,
+    Trajectory,
+    VehicleState,
+    local_goal,
+)
 from e2eplan.sim.planners.voxel_map import VoxelMap
 
 PARTS = ("map", "search", "corridor", "optimisation", "verification")
 """Latency parts of a classical call, in pipeline order."""
 
 
-class ClassicalPlanner(PlannerBase):
+class ClassicalPlanner(LoopPlannerBase):
     """Map → search → corridor → MINCO (see the module docstring)."""
 
     name = "classical"
@@ -97,7 +104,7 @@ class ClassicalPlanner(PlannerBase):
         away = np.linalg.norm(points - start, axis=1) > 2.0 * vmap.resolution
         return vmap.points_clear(points[away], self.settings.drone_radius + self.config.margin)
 
-    def plan(self, depth: np.ndarray, state: VehicleState, goal: np.ndarray) -> PlanOutcome:
+    def plan(self, depth: np.ndarray, state: VehicleState, goal: np.ndarray) -> ReplanOutcome:
         from e2eplan.opt import plan_in_cubes
 
         watch = Stopwatch()
@@ -112,7 +119,7 @@ class ClassicalPlanner(PlannerBase):
         for part, s in seconds.items():
             watch.add(part, s)
         if isinstance(problem, str):
-            return PlanOutcome(None, False, problem, latency_ms=watch.total())
+            return ReplanOutcome(None, False, problem, latency_ms=watch.total())
         t = time.perf_counter()
         head = state.head
         tail = np.zeros((3, 3))
@@ -136,6 +143,6 @@ class ClassicalPlanner(PlannerBase):
             reason = "collision"
         watch.add("verification", time.perf_counter() - t)
         if reason is not None:
-            return PlanOutcome(None, False, reason, latency_ms=watch.total())
+            return ReplanOutcome(None, False, reason, latency_ms=watch.total())
         objective = float(plan.energy) + st.rho * float(plan.T.sum())
-        return PlanOutcome(traj, True, None, objective=float(objective), latency_ms=watch.total())
+        return ReplanOutcome(traj, True, None, objective=float(objective), latency_ms=watch.total())

@@ -1,5 +1,5 @@
 """Adapter from a planning-frame planner (the model's ``LearnedPlanner``, DESIGN §12) to the loop's
-:class:`~e2eplan.sim.planners.base.Planner` protocol.
+:class:`~e2eplan.sim.planners.base.LoopPlanner` protocol.
 
 The wrapped object needs ``plan(depth (H, W) m, velocity (3,), acceleration (3,), goal (3,))``, all
 in the planning frame, returning a result with ``coeffs`` (N, 6, 3), ``durations`` (N,), ``ok``
@@ -18,9 +18,9 @@ checks the rest of a trajectory against it, in the world frame
 (:func:`~e2eplan.model.gate.optical_from_world`); a new plan of a model without a gate of its own
 is checked the same way before it is returned (reason 'gate' when unsafe; the time goes to the
 ``gate`` latency part). Without a gate nothing is verified: a kept trajectory is flown while it
-lasts (the :class:`~e2eplan.sim.planners.base.PlannerBase` default).
+lasts (the :class:`~e2eplan.sim.planners.base.LoopPlannerBase` default).
 
-The bench wires the model: :class:`LearnedSimPlanner` (a :class:`PlanningFramePlanner` over
+The bench wires the model: :class:`LearnedSimPlanner` (a :class:`PlanningFrameAdapter` over
 :class:`~e2eplan.model.planner.LearnedPlanner`, verifying with the model's own gate, that also logs
 each call's cubes and frame, which the benchmark stores beside the rollout to tell unsafe cubes
 from a trajectory that left its cubes) and :func:`learned_planner` (``e2eplan fly --planner
@@ -43,7 +43,7 @@ from typing import Protocol
 import numpy as np
 
 from e2eplan.errors import ArtifactError, ConfigError
-from e2eplan.sim.planners.base import (PlanOutcome, PlannerBase, PlannerKind, Trajectory, VehicleState, local_goal,
+from e2eplan.sim.planners.base import (ReplanOutcome, LoopPlannerBase, PlannerKind, Trajectory, VehicleState, local_goal,
                                        state_in_planning, trajectory_from_planning)
 from e2eplan.traj import minco
 
@@ -57,7 +57,7 @@ def takes_camera_pose(plan) -> bool:
     return "camera_pose" in params
 
 
-class PlanningFramePlanner(PlannerBase):
+class PlanningFrameAdapter(LoopPlannerBase):
     """Wraps ``model`` (see the module docstring) as a loop planner called ``name``; ``gate`` (a
     :class:`~e2eplan.model.gate.DepthGate` or None) verifies trajectories against the newest image."""
 
@@ -106,7 +106,7 @@ class PlanningFramePlanner(PlannerBase):
             return trajectory.t_end
         return float(min(max(until, t_from), trajectory.t_end))
 
-    def plan(self, depth: np.ndarray, state: VehicleState, goal: np.ndarray) -> PlanOutcome:
+    def plan(self, depth: np.ndarray, state: VehicleState, goal: np.ndarray) -> ReplanOutcome:
         t0 = time.perf_counter()
         self._keep(depth, state)
         target, _ = local_goal(state.position, goal, self.horizon)
@@ -138,9 +138,9 @@ class PlanningFramePlanner(PlannerBase):
         latency["frames"] = 1e3 * ((t1 - t0) + (t3 - t2))
         latency["total"] = float(res.latency_ms.get("total", 1e3 * (t2 - t1))) + latency["frames"] + 1e3 * (t4 - t3)
         if not ok:
-            return PlanOutcome(None, False, reason, latency_ms=latency)
+            return ReplanOutcome(None, False, reason, latency_ms=latency)
         objective = minco.energy(coeffs, T) + self.rho * float(T.sum())
-        return PlanOutcome(traj, True, None, objective=float(objective), latency_ms=latency)
+        return ReplanOutcome(traj, True, None, objective=float(objective), latency_ms=latency)
 
 
 MODE_OF_KIND = {PlannerKind.LEARNED: "joint", PlannerKind.LEARNED_NOOPT: "imitation"}
@@ -191,7 +191,7 @@ class _Recording:
         return res
 
 
-class LearnedSimPlanner(PlanningFramePlanner):
+class LearnedSimPlanner(PlanningFrameAdapter):
     """A :class:`~e2eplan.model.planner.LearnedPlanner` flown by :func:`e2eplan.sim.loop.fly`; every
     call is logged in :attr:`calls` (row-aligned with the rollout's plans)."""
 
@@ -210,7 +210,7 @@ class LearnedSimPlanner(PlanningFramePlanner):
         super().reset(world_size)
         self.calls = CallLog()
 
-    def plan(self, depth: np.ndarray, state: VehicleState, goal: np.ndarray) -> PlanOutcome:
+    def plan(self, depth: np.ndarray, state: VehicleState, goal: np.ndarray) -> ReplanOutcome:
         self._state = state
         return super().plan(depth, state, goal)
 
