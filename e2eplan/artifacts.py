@@ -76,7 +76,6 @@ def input_record(path: str | os.PathLike) -> dict[str, str]:
         return {"path": str(path), "content_sha256": verified_content_sha256(f)}
 
 
-
 def recorded_inputs(path: str | os.PathLike, schema) -> dict:
     """The ``inputs`` root attribute of an artifact (input name → {path, content_sha256}), as
     :func:`write_artifact` records it; ArtifactError naming the file when it is not JSON."""
@@ -85,7 +84,6 @@ def recorded_inputs(path: str | os.PathLike, schema) -> dict:
             return json.loads(f.attrs.get("inputs", "{}"))
         except (TypeError, ValueError):
             raise ArtifactError(f"{path}: root attribute 'inputs' is not valid JSON") from None
-
 
 
 @contextlib.contextmanager
@@ -153,7 +151,6 @@ def _open_h5(path: Path) -> h5py.File:
         raise ArtifactError(f"{path}: not a readable HDF5 file ({reason}); truncated or corrupt?") from None
 
 
-
 def open_artifact(path: str | os.PathLike, schema: Schema | str, *, verify: bool = False) -> h5py.File:
     """Open an artifact read-only after checking its schema name and version.
 
@@ -192,7 +189,6 @@ def open_artifact(path: str | os.PathLike, schema: Schema | str, *, verify: bool
     return f
 
 
-
 def artifact_config(f: h5py.File) -> dict[str, Any]:
     """The resolved configuration stored in an artifact (ArtifactError naming the file and the
     attribute when it is missing or not a JSON mapping)."""
@@ -203,7 +199,6 @@ def artifact_config(f: h5py.File) -> dict[str, Any]:
     if not isinstance(config, dict):
         raise ArtifactError(f"{f.filename}: root attribute 'config' is not a JSON mapping")
     return config
-
 
 
 def describe_file(path: str | os.PathLike) -> dict[str, Any]:

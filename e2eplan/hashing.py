@@ -45,7 +45,6 @@ def _h5_reason(exc: BaseException) -> str:
     return text.split("(")[0].strip() or type(exc).__name__
 
 
-
 def _attr_repr(value: Any) -> bytes:
     if isinstance(value, bytes):
         return value

@@ -42,6 +42,14 @@ def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
     return removed
 
 
+def check_input(path: str | os.PathLike, option: str) -> Path:
+    """An input artifact path; refuse a missing one before any work starts (E2eplanError naming the option)."""
+    from e2eplan.errors import E2eplanError
+
+    if not Path(path).exists():
+        raise E2eplanError(f"{path}: no such file (the {option} input)")
+    return Path(path)
+
 
 def check_output(
     path: str | os.PathLike, inputs: Iterable[str | os.PathLike] = (), *, option: str = "--out"
@@ -63,7 +71,6 @@ def check_output(
             raise ConfigError(f"{option} {path}: is also an input; the stage would replace what it reads")
     _probe_writable(path.parent if str(path.parent) else Path("."), path, option)
     return path
-
 
 
 def check_output_dir(path: str | os.PathLike, *, option: str = "--out", inputs: Iterable[str | os.PathLike] = (),

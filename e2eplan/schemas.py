@@ -63,7 +63,6 @@ def registered_schemas() -> dict[str, Schema]:
     return dict(_REGISTRY)
 
 
-
 def _int_attr(value: Any) -> int | None:
     """An integer attribute (``schema_version``), or None when it is not an integer."""
     if isinstance(value, (bool, np.bool_)):
@@ -73,7 +72,6 @@ def _int_attr(value: Any) -> int | None:
     if isinstance(value, (float, np.floating)) and float(value).is_integer():
         return int(value)
     return None
-
 
 
 def artifact_problems(f: h5py.File, schema: Schema, where: str = "") -> list[str]:
@@ -98,7 +96,6 @@ def artifact_problems(f: h5py.File, schema: Schema, where: str = "") -> list[str
         if unreadable is not None:
             problems.insert(0, f"unreadable data ({_h5_reason(unreadable)}); corrupt file?")
     return problems
-
 
 
 def config_problems(f: h5py.File) -> list[str]:

@@ -126,3 +126,33 @@ def test_validation_reports_shape_problems(tmp_path):
     info = describe_file(tmp_path / "bad.h5")
     assert not info["valid"]
     assert any("axis 1 has 5, expected 2" in p for p in info["problems"])
+
+
+def test_require_built_from_names_the_file_and_the_input(tmp_path):
+    from e2eplan.artifacts import require_built_from
+
+    src, other = _write(tmp_path / "src.h5", 1.0), _write(tmp_path / "other.h5", 2.0)
+    with write_artifact(tmp_path / "made.h5", TOY, config={}, inputs={"src": src}) as f:
+        write_dataset(f, "x", np.zeros((1, 2)))
+    made = tmp_path / "made.h5"
+    require_built_from(made, TOY, "src", src, TOY, "built from")  # the very input: passes
+    with pytest.raises(ArtifactError, match=r"made\.h5: built from another src file \(.*src\.h5, content_sha256 \w{12}\), not .*other\.h5"):
+        require_built_from(made, TOY, "src", other, TOY, "built from")
+    with pytest.raises(ArtifactError, match=r"other\.h5: not the src the toy .*made\.h5 was built from \(content hash"):
+        require_built_from(made, TOY, "src", other, TOY, "built from", named_by="toy")
+    with pytest.raises(ArtifactError, match=r"made\.h5: records no seed input; cannot tell whether it was built from"):
+        require_built_from(made, TOY, "seed", src, TOY, "built from")
+    require_built_from(made, TOY, "seed", other, TOY, "built from", required=False)  # nothing recorded, not required
+
+
+def test_require_same_library_checks_k_n_points_then_values():
+    from e2eplan.artifacts import require_same_library
+
+    lib = np.arange(2 * 3 * 3, dtype=np.float64).reshape(2, 3, 3)
+    require_same_library("m.h5", "the model", lib + 1e-7, "p.h5", lib)
+    with pytest.raises(ArtifactError, match=r"m\.h5: incompatible K of the model against the library's: expected 2, found 1"):
+        require_same_library("m.h5", "the model", lib[:1], "p.h5", lib)
+    with pytest.raises(ArtifactError, match=r"incompatible Nλ of the model against the library's: expected 3, found 2"):
+        require_same_library("m.h5", "the model", lib[:, :2], "p.h5", lib)
+    with pytest.raises(ArtifactError, match=r"m\.h5: the model was trained with another primitive library than p\.h5"):
+        require_same_library("m.h5", "the model", lib + 0.1, "p.h5", lib)

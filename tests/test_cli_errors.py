@@ -157,6 +157,21 @@ def test_a_failed_training_run_leaves_no_curves_folder(work, main_in, monkeypatc
     assert not (work / "m_live").exists() and not (work / "m.h5").exists() and not list(work.glob("*.lock"))
 
 
+def test_train_keeps_its_model_when_the_picture_fails(work, main_in, monkeypatch):
+    """The one --png rule (e2eplan.registry.draw_picture) holds for train too: the model is written
+    first and stays valid; the failed picture is one line, exit 1, and no PNG."""
+    from e2eplan.artifacts import describe_file
+    from e2eplan.train import plot
+
+    def fail(*a, **k):
+        raise RuntimeError("no canvas")
+
+    monkeypatch.setattr(plot, "save_history_png", fail)
+    proc = main_in(*TRAIN, "--out", "m.h5", "--png", "h.png", cwd=work)
+    assert _one_line(proc, 1, "wrote m.h5, but not the picture h.png: no canvas")
+    assert describe_file(work / "m.h5")["valid"] and not (work / "h.png").exists()
+
+
 # --------------------------------------------------------------------------- 7: one writer per output
 
 
@@ -234,7 +249,7 @@ def test_fly_takes_quiet_and_a_world_index(work, main_in):
 def test_errors_after_the_simulator_loads_are_the_only_line(work):
     """PyBullet prints its build time on stderr when imported; the CLI imports it silenced."""
     _scale_weight(work / "model.h5")
-    code = ("import sys\nfrom e2eplan.cli import _quiet_pybullet\n_quiet_pybullet()\nimport pybullet\n"
+    code = ("import sys\nfrom e2eplan.sim.stage import quiet_pybullet\nquiet_pybullet()\nimport pybullet\n"
             "pybullet.connect(pybullet.DIRECT)\nprint('ok', file=sys.stderr)\n")
     proc = subprocess.run([sys.executable, "-c", code], env=ENV, capture_output=True, text=True, timeout=120)
     assert proc.stderr.strip() == "ok", proc.stderr

@@ -25,9 +25,10 @@ LAYERS: list[tuple[str, ...]] = [
     # the version and the leaves everything may use: error types, the config field helper
     ("e2eplan", "e2eplan.errors", "e2eplan.fields"),
     # generic machinery: HDF5 artifacts (hashes, schemas, output paths, reading and writing), the generic
-    # config loader, workers, file locks, the stage registry (it knows no stage; the CLI collects them)
+    # config loader, workers, file locks, signals that stop a stage, the stage registry (it knows no stage;
+    # the CLI collects them), what the tools print
     ("e2eplan.hashing", "e2eplan.schemas", "e2eplan.outputs", "e2eplan.artifacts", "e2eplan.configlib", "e2eplan.parallel",
-     "e2eplan.lock", "e2eplan.registry"),
+     "e2eplan.lock", "e2eplan.signals", "e2eplan.registry", "e2eplan.show"),
     # the maths core: trajectories (MINCO, flatness) and exact geometry need nothing of the package
     ("e2eplan.traj", "e2eplan.geometry"),
     # built on traj: planning frames and heading rules, the episode endpoint rule, the optimisation layer

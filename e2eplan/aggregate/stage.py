@@ -27,7 +27,7 @@ import json
 import os
 from collections import Counter
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 
@@ -38,9 +38,12 @@ from e2eplan.errors import ArtifactError, ConfigError
 from e2eplan.expert.io import ExpertTable
 from e2eplan.parallel import episode_runs, run_shards
 from e2eplan.primitives.io import PRIMITIVES_SCHEMA, PrimitiveLibrary, read_primitives
-from e2eplan.render.dataset_io import NO_EXPERT_ROW
+from e2eplan.primitives.stage import PRIMITIVES
+from e2eplan.registry import Input, Option, Output, Stage
+from e2eplan.render.dataset_io import DATASET_SCHEMA, NO_EXPERT_ROW
 from e2eplan.render.stage import sample_labels, write_samples
 from e2eplan.world.io import WORLDS_SCHEMA, WorldRecord, read_worlds
+from e2eplan.world.stage import WORLDS
 
 if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
     from e2eplan.config import Params
@@ -146,3 +149,27 @@ def main(params: Params, worlds: str | os.PathLike, model: str | os.PathLike, pr
     return write_samples(params, out, data, worlds, k=lib.k, inputs={"worlds": worlds, "model": model, "primitives": primitives},
                          config=config, workers=workers, scheduler=scheduler, quiet=quiet, description=f"aggregate render {round_}",
                          attrs={"source": "aggregate", "round": np.int64(round_), "aggregate": json.dumps(summary, sort_keys=True)})
+
+
+def _run(params: Params, v: dict) -> Path:
+    return main(params, v["worlds"], v["model"], v["primitives"], v["out"], round_=v["round_"], world_names=tuple(v["world"] or ()),
+                workers=v["workers"], scheduler=v["scheduler"], quiet=v["quiet"])
+
+
+STAGE = Stage(
+    name="aggregate",
+    help="One DAgger round: fly the learned model on the train worlds, label each replanning state by the expert, render it.",
+    inputs=(WORLDS,
+            Input("--model", "e2eplan/model", "The model to fly (schema e2eplan/model; a joint model for aggregate.planner 'learned').",
+                  "model.h5"),
+            PRIMITIVES),
+    output=Output(DATASET_SCHEMA.name, "dataset-agg-1.h5", "Output dataset of the round (schema e2eplan/dataset, all train)."),
+    sections=("common", "record_experts", "render_dataset", "sim", "bench", "aggregate"),
+    main=main,
+    options=(Option("--round", int, 1, "DAgger round (1..aggregate.rounds): seeds the round's episodes.", name="round_",
+                    limits={"min": 1}),
+             Option("--world", Optional[list[str]], None,
+                    "Fly only this train world (repeatable; default: every train world). Val and test worlds are refused.")),
+    sharded=True,
+    run=_run,
+)

@@ -30,6 +30,9 @@ import numpy as np
 
 from e2eplan.configlib import stage_config
 from e2eplan.errors import ArtifactError
+from e2eplan.primitives.stage import PRIMITIVES
+from e2eplan.registry import Input, Output, Stage
+from e2eplan.world.stage import WORLDS
 
 if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
     from e2eplan.config import Params
@@ -148,6 +151,9 @@ def main(params: Params, worlds, dataset, primitives, model, baseline, out, *, w
          scheduler: str | None = None, quiet: bool = False) -> Path:
     """Run the whole benchmark into the folder ``out`` (atomically); returns the path of metrics.json."""
     from e2eplan.bench.outdir import atomic_folder, check_out_folder
+    from e2eplan.sim.stage import quiet_pybullet
+
+    quiet_pybullet()  # PyBullet's banner silenced, so that an error is the only line on stderr
 
     out = check_out_folder(out, {"--worlds": worlds, "--dataset": dataset, "--primitives": primitives,
                                  "--model": model, "--baseline": baseline}, OUTPUTS)
@@ -185,3 +191,19 @@ def build(params: Params, worlds, dataset, model, baseline, inputs: Inputs, out:
     save_plots(episodes, worlds, out, params, metrics["speed_sweep"])
     write_report(out / REPORT, metrics, episodes, params, run)
     return out / METRICS
+
+
+STAGE = Stage(
+    name="bench",
+    help="The paper's two tables: the ablation on the test split and the closed loop on the test worlds.",
+    inputs=(WORLDS,
+            Input("--dataset", "e2eplan/dataset", "Depth dataset (schema e2eplan/dataset): the ablation runs on its test split.",
+                  "dataset.h5"),
+            PRIMITIVES,
+            Input("--model", "e2eplan/model", "The joint (w/ Opt.) model: planner 'learned'.", "model.h5"),
+            Input("--baseline", "e2eplan/model", "The imitation (w/o Opt.) model: planner 'learned-noopt'.", "model-imitation.h5")),
+    output=Output(None, "bench", "Output folder: metrics.json, report.md, predictions.h5, rollouts.h5, PNG plots."),
+    sections=("common", "record_experts", "sim", "bench"),
+    main=main,
+    sharded=True,
+)

@@ -20,12 +20,14 @@ import numpy as np
 from e2eplan.configlib import stage_config
 from e2eplan.expert.config import RecordExpertsConfig
 from e2eplan.expert.grid import build_grid
-from e2eplan.expert.io import SPLIT_CODES, ExpertTable, write_experts
+from e2eplan.expert.io import EXPERTS_SCHEMA, SPLIT_CODES, ExpertTable, write_experts
 from e2eplan.expert.perturb import PERTURBED_STEP, perturb_episode
 from e2eplan.expert.planner import PlannerSettings, record_expert_episode
 from e2eplan.geometry import World
 from e2eplan.parallel import episode_runs, run_shards
+from e2eplan.registry import Input, Output, Picture, Stage, recorded_input
 from e2eplan.world.io import read_worlds
+from e2eplan.world.stage import WORLDS, world_index
 
 if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
     from e2eplan.config import Params
@@ -188,3 +190,28 @@ def main(params: Params, worlds: str | os.PathLike, out: str | os.PathLike, *, w
     write_experts(out, table, summary=summarize(results), attrs=attrs,
                   config=stage_config(params, "common", "record_experts"), inputs={"worlds": worlds})
     return out
+
+
+def picture(file: Path, info: dict, world: str | None = None):
+    """The trajectories of one world over its top view (``world``: index or name; default the one
+    with most trajectories); reads the worlds file the experts were recorded in."""
+    from e2eplan.expert.plot import save_experts_png
+
+    worlds = recorded_input(file, info, "worlds")
+    index = world_index(worlds, [r.name for r in read_worlds(worlds)], world)
+    return lambda png: save_experts_png(file, worlds, png, world=index)
+
+
+EXPERTS = Input("--experts", EXPERTS_SCHEMA.name, "Experts artifact from record-experts (schema e2eplan/experts).", "experts.h5")
+"""The experts input of build-primitives and render-dataset."""
+
+STAGE = Stage(
+    name="record-experts",
+    help="Fly the classical corridor planner (grid search, boxes, MINCO) receding-horizon and record verified trajectories.",
+    inputs=(WORLDS,),
+    output=Output(EXPERTS_SCHEMA.name, "experts.h5", "Output experts artifact (schema e2eplan/experts)."),
+    sections=("common", "record_experts"),
+    main=main,
+    picture=Picture(picture, options=("world",)),
+    sharded=True,
+)

@@ -20,9 +20,11 @@ from e2eplan.artifacts import require_attr_match, write_artifact, write_dataset
 from e2eplan.configlib import stage_config
 from e2eplan.errors import ConfigError
 from e2eplan.expert.io import SPLIT_CODES, read_experts
+from e2eplan.expert.stage import EXPERTS
 from e2eplan.primitives.features import NORMALISATION, primitive_features, rms_distance
 from e2eplan.primitives.io import PRIMITIVES_SCHEMA
 from e2eplan.primitives.library import build_library
+from e2eplan.registry import Input, Output, Picture, Stage
 
 if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
     from e2eplan.config import Params
@@ -104,3 +106,26 @@ def main(params: Params, experts: str | os.PathLike, out: str | os.PathLike, *, 
         f.attrs["mean_rms_distance"] = np.float64(distance[train_rows].mean())
         f.attrs["mean_rms_distance_all"] = np.float64(distance.mean() if len(distance) else 0.0)
     return out
+
+
+def picture(file: Path, info: dict):
+    """The library: top and side views, coloured by count."""
+    from e2eplan.primitives.plot import save_library_png
+
+    return lambda png: save_library_png(file, png)
+
+
+PRIMITIVES = Input("--primitives", PRIMITIVES_SCHEMA.name, "Primitive library from build-primitives (schema e2eplan/primitives).",
+                   "primitives.h5")
+"""The primitives input of the stages after build-primitives."""
+
+STAGE = Stage(
+    name="build-primitives",
+    help="Cluster the train experts' constraint points (planning frame, end distance normalised) into K primitives.\n\n"
+         "One in-process k-means (seconds at the default scale): no --workers or --scheduler.",
+    inputs=(EXPERTS,),
+    output=Output(PRIMITIVES_SCHEMA.name, "primitives.h5", "Output primitive library (schema e2eplan/primitives)."),
+    sections=("common", "build_primitives"),
+    main=main,
+    picture=Picture(picture, help="Also draw the library (top and side views, coloured by count)."),
+)

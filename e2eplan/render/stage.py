@@ -22,16 +22,20 @@ import numpy as np
 
 from e2eplan.artifacts import open_artifact, require_attr_match, require_built_from, write_artifact, write_dataset
 from e2eplan.configlib import stage_config
-from e2eplan.errors import ArtifactError
+from e2eplan.errors import ArtifactError, ConfigError
 from e2eplan.expert.io import ExpertTable, read_experts
+from e2eplan.expert.stage import EXPERTS
 from e2eplan.frames import cube_half_in_planning, flatness_quaternion, vectors_world_to_planning, world_to_planning
 from e2eplan.geometry import World
 from e2eplan.parallel import run_shards
 from e2eplan.primitives.io import PrimitiveLibrary, read_primitives
+from e2eplan.primitives.stage import PRIMITIVES
+from e2eplan.registry import Output, Picture, Stage, recorded_input
 from e2eplan.render.camera import Camera, augment_depth
 from e2eplan.render.config import RenderDatasetConfig
 from e2eplan.render.dataset_io import DATASET_SCHEMA, DEPTH_SCALE, depth_to_mm
 from e2eplan.world.io import WORLDS_SCHEMA
+from e2eplan.world.stage import WORLDS
 
 if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
     from e2eplan.config import Params
@@ -278,3 +282,30 @@ def write_samples(
         for key, value in sorted((attrs or {}).items()):
             f.attrs[key] = value
     return out
+
+
+def picture(file: Path, info: dict, sample: int | None = None):
+    """Depth images beside a top view with the camera's field of view; with ``sample``, that sample
+    with its labels projected into the image (reads the worlds file the dataset was rendered from)."""
+    from e2eplan.render.preview import save_depth_preview, save_sample_png
+
+    worlds = recorded_input(file, info, "worlds")
+    if sample is None:
+        return lambda png: save_depth_preview(file, worlds, png)
+    samples = int(info["summary"]["samples"])
+    if sample >= samples:
+        raise ConfigError(f"--sample {sample}: {file} has samples 0..{samples - 1}")
+    return lambda png: save_sample_png(file, worlds, png, sample)
+
+
+STAGE = Stage(
+    name="render-dataset",
+    help="Render the depth image at the start of every expert trajectory, with the network's inputs and labels.",
+    inputs=(WORLDS, EXPERTS, PRIMITIVES),
+    output=Output(DATASET_SCHEMA.name, "dataset.h5", "Output depth dataset (schema e2eplan/dataset)."),
+    sections=("common", "render_dataset"),
+    main=main,
+    picture=Picture(picture, help="Also write a preview: depth images beside a top view with the camera's field of view.",
+                    options=("sample",)),
+    sharded=True,
+)

@@ -9,14 +9,16 @@ import dataclasses
 import math
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Optional
 
 from e2eplan.configlib import stage_config
+from e2eplan.registry import Input, Option, Output, Picture, Stage, recorded_input
 from e2eplan.errors import ConfigError, E2eplanError
 from e2eplan.sim.config import LATENCIES, Latency
 from e2eplan.sim.loop import fly, fly_settings
 from e2eplan.sim.planners.base import PLANNERS, LoopPlanner, PlannerKind
 from e2eplan.world.io import WorldRecord, read_worlds
+from e2eplan.world.stage import WORLDS, world_name
 
 if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
     from e2eplan.config import Params
@@ -92,3 +94,58 @@ def main(params: Params, worlds: str | os.PathLike, world: str, planner: str, se
 
         save_rollout_png(rollout, rec.world, png, drone_radius=params.common.drone_radius)
     return out
+
+
+def quiet_pybullet() -> None:
+    """Import PyBullet with its build-time banner silenced, so that an error is the only line on stderr."""
+    try:
+        from e2eplan.render.pybullet_renderer import import_pybullet
+
+        import_pybullet()
+    except ImportError:  # pragma: no cover - the simulator's own import names what is missing
+        pass
+
+
+def picture(file: Path, info: dict):
+    """The flown path over the world's top view (reads the worlds file the rollout was flown in)."""
+    from e2eplan.sim.io import read_rollout
+    from e2eplan.sim.plot import save_rollout_png
+
+    rollout = read_rollout(file)
+    rec = find_world(recorded_input(file, info, "worlds"), rollout.world)
+    radius = float(((info.get("config") or {}).get("common") or {}).get("drone_radius", 0.0))
+    return lambda png: save_rollout_png(rollout, rec.world, png, drone_radius=radius)
+
+
+def _check(params: Params, v: dict, inputs: list) -> None:
+    with_latency(params, v["latency"], v["latency_ms"])
+    world_name(v["worlds"], v["world"])
+
+
+def _run(params: Params, v: dict) -> Path:
+    quiet_pybullet()
+    return main(params, v["worlds"], world_name(v["worlds"], v["world"]), v["planner"], v["seed"], v["out"], model=v["model"],
+                latency=v["latency"], latency_ms=v["latency_ms"])
+
+
+STAGE = Stage(
+    name="fly",
+    help="Fly one closed-loop episode (PyBullet quadrotor, depth camera, receding-horizon planner) across a world.",
+    inputs=(WORLDS, Input("--model", "e2eplan/model", "Model artifact for the learned planners.")),
+    output=Output("e2eplan/rollout", "flight.h5", "Output rollout (schema e2eplan/rollout)."),
+    sections=("common", "record_experts", "sim", "bench"),  # bench: the learned planners' top_k, fallback_k
+    main=main,
+    picture=Picture(picture, help="Also draw the flown path over the world's top view."),
+    options=(
+        Option("--world", str, ..., "The world to fly in, by name (e.g. world_0007) or index (0, 1, ...)."),
+        Option("--planner", str, "classical", "classical, learned or learned-noopt."),
+        Option("--seed", int, 0, "Episode seed: picks the start edge, start and goal (and camera noise).",
+               limits={"min": 0, "max": 2**63 - 1}),
+        Option("--latency", Optional[str], None, "How plan latency enters the loop: none, fixed (--latency-ms, deterministic) "
+               "or measured (wall clock). Default: sim.latency."),
+        Option("--latency-ms", Optional[float], None,
+               "The fixed latency (ms; the first call's prediction for measured). Default: sim.latency_ms."),
+    ),
+    run=_run,
+    check=_check,
+)

@@ -17,15 +17,18 @@ import os
 import shutil
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 
 from e2eplan.configlib import stage_config
-from e2eplan.errors import ArtifactError
+from e2eplan.errors import ArtifactError, ConfigError
 from e2eplan.model.config import Architecture, InputNorm
 from e2eplan.primitives.io import read_primitives
+from e2eplan.primitives.stage import PRIMITIVES
+from e2eplan.registry import Input, Option, Output, Picture, Stage
 from e2eplan.train.config import Mode, TrainConfig, Unseen
+from e2eplan.world.stage import WORLDS
 
 if TYPE_CHECKING:  # the Params aggregate sits on top (it imports every stage's config)
     from e2eplan.config import Params
@@ -211,3 +214,83 @@ def _subset(s: tdata.SampleSet, idx: np.ndarray) -> tdata.SampleSet:
         label_primitive=s.label_primitive[t], label_points=s.label_points[t], z_start=s.z_start[t],
         obstacles=tuple(o[t] for o in s.obstacles), local_worlds=[s.local_worlds[i] for i in idx], depth_scale=s.depth_scale,
     )
+
+
+# --------------------------------------------------------------------------- the command
+
+
+def check_device(value: str | None) -> str | None:
+    """``--device``: a torch device this machine has (cpu, cuda, cuda:N, mps), refused up front (exit 2)."""
+    if value is None:
+        return None
+    import torch
+
+    try:
+        dev = torch.device(value)
+    except (RuntimeError, TypeError, ValueError):
+        raise ConfigError(f"--device {value}: not a torch device (cpu, cuda, cuda:N)") from None
+    if dev.type == "cuda":
+        n = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if n == 0:
+            raise ConfigError(f"--device {value}: CUDA is not available on this machine (use --device cpu)")
+        if dev.index is not None and dev.index >= n:
+            raise ConfigError(f"--device {value}: this machine has CUDA devices 0..{n - 1}")
+    elif dev.type == "mps" and not torch.backends.mps.is_available():
+        raise ConfigError(f"--device {value}: MPS is not available on this machine (use --device cpu)")
+    elif dev.type not in ("cpu", "cuda", "mps"):
+        raise ConfigError(f"--device {value}: training runs on cpu, cuda or mps")
+    return value
+
+
+def _mode(value: str) -> Mode:
+    try:
+        return Mode(value)
+    except ValueError:
+        raise ConfigError(f"--mode must be imitation or joint, got {value!r}") from None
+
+
+def _check(params: Params, v: dict, inputs: list) -> None:
+    """``--mode``, the curves folder (``--live``: not a file, holding no input nor ``--out``, and when
+    it exists nothing but curves, since it is replaced) and ``--device``, before any work."""
+    from e2eplan.outputs import check_output_dir
+
+    _mode(v["mode"])
+    out = v["out"]
+    check_output_dir(default_live_dir(out) if v["live"] is None else v["live"], option="--live", inputs=[*inputs, out],
+                     owned=("plots", "metrics.json"))
+    check_device(v["device"])
+
+
+def _run(params: Params, v: dict) -> Path | None:
+    path = main(params, v["dataset"], v["primitives"], v["worlds"], _mode(v["mode"]), v["out"], init=v["init"], live=v["live"],
+                device=v["device"], quiet=v["quiet"])
+    return path if os.environ.get("RANK", "0") == "0" else None  # the other DDP ranks write nothing
+
+
+def picture(file: Path, info: dict):
+    """The training history (losses and validation figures per epoch)."""
+    from e2eplan.train.plot import save_history_png
+
+    return lambda png: save_history_png(file, png)
+
+
+STAGE = Stage(
+    name="train",
+    help="Train the planner network (imitation or joint); under torchrun, DDP over the processes.",
+    inputs=(Input("--dataset", "e2eplan/dataset", "Depth dataset from render-dataset or aggregate (schema e2eplan/dataset; repeatable: "
+                  "trained on together, same camera, K, Nλ and primitives; default dataset.h5).", "dataset.h5", repeat=True),
+            PRIMITIVES, WORLDS,
+            Input("--init", "e2eplan/model", "Start from this model (schema e2eplan/model); joint mode starts from the imitation model.")),
+    output=Output("e2eplan/model", "model.h5", "Output model (schema e2eplan/model)."),
+    sections=("common", "train"),
+    main=main,
+    picture=Picture(picture, help="Also plot the training history."),
+    options=(
+        Option("--mode", str, "imitation", "imitation (w/o Opt.: CE, L1 to the expert, safety, large cubes) or joint (w/ Opt.: "
+               "energy + rho*sum T through the optimisation layer, safety)."),
+        Option("--live", Optional[Path], None, "Folder of the training curves (DVCLive layout; default: <out stem>_live beside --out)."),
+        Option("--device", Optional[str], None, "torch device (default: cuda when present, else cpu)."),
+    ),
+    run=_run,
+    check=_check,
+)
