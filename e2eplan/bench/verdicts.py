@@ -30,6 +30,12 @@ def _kn(c: dict, key: str) -> str:
     return f"{kn['k']}/{kn['n']}" if kn else "–"
 
 
+def _banded(x: float, cuts: tuple[float, ...], sentences: tuple[str, ...]) -> str:
+    """``sentences[k]``, k the number of ``cuts`` (ascending) at or below ``x``: below the first cut the
+    first sentence, at or above the last the last."""
+    return sentences[sum(x >= c for c in cuts)]
+
+
 def failure_text(label: str) -> str:
     return CAUSE_TEXT.get(label) or END_CAUSE_TEXT.get(label) or label
 
@@ -40,16 +46,12 @@ def verdicts(m: dict) -> list[str]:
     ab = m["ablation"]
     i, j = ab["imitation"], ab["joint"]
     if i["safety_ratio"] is not None and j["safety_ratio"] is not None:
-        gain = j["safety_ratio"] - i["safety_ratio"]
-        if gain < 0:
-            out.append(f"Ablation: the joint model's cubes are **less** often all safe than the imitation model's "
-                       f"({_pct(j['safety_ratio'])} vs {_pct(i['safety_ratio'])}); the paper has the opposite (85.2 % vs 82.1 %).")
-        elif gain < 0.005:
-            out.append(f"Ablation: joint training does **not** make the cubes safer ({_pct(j['safety_ratio'])} vs "
-                       f"{_pct(i['safety_ratio'])}; paper +3.1 points).")
-        else:
-            out.append(f"Ablation: the joint model's cubes are safe more often ({_pct(j['safety_ratio'])} vs "
-                       f"{_pct(i['safety_ratio'])}; paper 85.2 % vs 82.1 %).")
+        sj, si = _pct(j["safety_ratio"]), _pct(i["safety_ratio"])
+        out.append(_banded(j["safety_ratio"] - i["safety_ratio"], (0.0, 0.005), (
+            f"Ablation: the joint model's cubes are **less** often all safe than the imitation model's "
+            f"({sj} vs {si}); the paper has the opposite (85.2 % vs 82.1 %).",
+            f"Ablation: joint training does **not** make the cubes safer ({sj} vs {si}; paper +3.1 points).",
+            f"Ablation: the joint model's cubes are safe more often ({sj} vs {si}; paper 85.2 % vs 82.1 %).")))
     if i["converged"] is not None and j["converged"] is not None and j["converged"] < i["converged"]:
         out.append(f"Ablation: the joint model's corridors are **less often solvable** (optimisation converged and "
                    f"feasible on {_pct(j['converged'])} of the test samples vs {_pct(i['converged'])} for the imitation model).")
@@ -57,12 +59,11 @@ def verdicts(m: dict) -> list[str]:
         out.append("Ablation: no test sample was solved by both models, so their energies cannot be compared.")
     else:
         drop = 1.0 - j["energy_common"] / i["energy_common"] if i["energy_common"] else 0.0
-        if drop < 0.01:
-            out.append(f"Ablation: on the samples both models solved, joint training does **not** lower the energy "
-                       f"({j['energy_common']:.3f} vs {i['energy_common']:.3f}); the paper's lowers it by 27 %.")
-        else:
-            out.append(f"Ablation: joint training lowers the energy on the common samples by {100 * drop:.0f} % "
-                       f"({j['energy_common']:.3f} vs {i['energy_common']:.3f}; paper: 27 %).")
+        ej, ei = f"{j['energy_common']:.3f}", f"{i['energy_common']:.3f}"
+        out.append(_banded(drop, (0.01,), (
+            f"Ablation: on the samples both models solved, joint training does **not** lower the energy "
+            f"({ej} vs {ei}); the paper's lowers it by 27 %.",
+            f"Ablation: joint training lowers the energy on the common samples by {100 * drop:.0f} % ({ej} vs {ei}; paper: 27 %).")))
     cl = m["closed_loop"]
     if "learned" in cl and "classical" in cl:
         a, b = cl["learned"], cl["classical"]

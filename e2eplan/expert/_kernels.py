@@ -94,6 +94,18 @@ def _before(f0, h0, f1, h1):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _heap_set(hf, hh, hn, i, f, h, node):
+    hf[i] = f
+    hh[i] = h
+    hn[i] = node
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _heap_move(hf, hh, hn, src, dst):
+    _heap_set(hf, hh, hn, dst, hf[src], hh[src], hn[src])
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _heap_pop(hf, hh, hn, size):
     """Remove the root of the binary heap (hf, hh, hn)[:size] (size ≥ 1) and sift the last entry
     down from the root (a hole moved down, the same final order as pairwise swaps) → its node."""
@@ -110,13 +122,9 @@ def _heap_pop(hf, hh, hn, size):
                 m += 1
             if not _before(hf[m], hh[m], xf, xh):
                 break
-            hf[i] = hf[m]
-            hh[i] = hh[m]
-            hn[i] = hn[m]
+            _heap_move(hf, hh, hn, m, i)
             i = m
-        hf[i] = xf
-        hh[i] = xh
-        hn[i] = xn
+        _heap_set(hf, hh, hn, i, xf, xh, xn)
     return node
 
 
@@ -128,13 +136,9 @@ def _heap_push(hf, hh, hn, size, f, h, node):
         p = (i - 1) // 2
         if not _before(f, h, hf[p], hh[p]):
             break
-        hf[i] = hf[p]
-        hh[i] = hh[p]
-        hn[i] = hn[p]
+        _heap_move(hf, hh, hn, p, i)
         i = p
-    hf[i] = f
-    hh[i] = h
-    hn[i] = node
+    _heap_set(hf, hh, hn, i, f, h, node)
 
 
 @njit(cache=True, nogil=True)

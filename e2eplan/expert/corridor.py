@@ -23,6 +23,8 @@ from e2eplan.expert.grid import OccupancyGrid
 from e2eplan.geometry import World
 
 
+# A record of named arrays with their shapes (expert/io.py's ExpertTable has the same shape): fields, not
+# shared logic, so `duplicates` pairs them and they stay.
 @dataclass(frozen=True)
 class Corridor:
     """B boxes along a path (world frame) with the part of the path each covers."""

@@ -20,7 +20,7 @@ import numpy as np
 
 from e2eplan.geometry.checks import GeometryError, as_nonnegative_finite, as_positive
 from e2eplan.geometry.formulas import NUMPY_OPS, ring_local, torus_sd
-from e2eplan.geometry.world import World, ring_frames
+from e2eplan.geometry.world import World, least_over_bounds_and_columns, ring_frames
 
 BOX_TOL = 1e-3  # default ring tolerance (m)
 _CHUNK = 4096  # boxes per chunk
@@ -193,11 +193,7 @@ def box_clearance(world: World, center: np.ndarray, half: np.ndarray, *, bounds:
     rings = world.rings
     for s in range(0, c.shape[0], _CHUNK):
         cc, hh = c[s:s + _CHUNK], h[s:s + _CHUNK]
-        best = np.full(cc.shape[0], np.inf)
-        if bounds:
-            best = np.minimum(best, box_distance_bounds(world.ceiling, cc, hh))
-        if world.columns.shape[0]:
-            best = np.minimum(best, box_distance_columns(world.columns, cc, hh).min(axis=1))
+        best = least_over_bounds_and_columns(world, bounds, box_distance_bounds, box_distance_columns, cc, hh)
         if rings.shape[0]:
             dc = _circle_centre_distance(rings, cc)  # (b, m)
             upper = np.minimum(best, np.maximum(dc - rings[:, 5], 0.0).min(axis=1))

@@ -21,7 +21,7 @@ import numpy as np
 
 from e2eplan.geometry.checks import GeometryError, as_points, as_positive
 from e2eplan.geometry.formulas import NUMPY_OPS, ring_local, torus_sd
-from e2eplan.geometry.world import World
+from e2eplan.geometry.world import World, least_over_bounds_and_columns
 
 RAY_TOL = 1e-5
 _CHUNK = 8192
@@ -176,11 +176,7 @@ def ray_cast_reference(world: World, origins: np.ndarray, dirs: np.ndarray,
     out = np.empty(o.shape[0])
     for s in range(0, o.shape[0], _CHUNK):
         oo, dd = o[s:s + _CHUNK], d[s:s + _CHUNK]
-        best = np.full(oo.shape[0], np.inf)
-        if bounds:
-            best = np.minimum(best, ray_cast_bounds(world.ceiling, oo, dd))
-        if world.columns.shape[0]:
-            best = np.minimum(best, ray_cast_columns(world.columns, oo, dd).min(axis=1))
+        best = least_over_bounds_and_columns(world, bounds, ray_cast_bounds, ray_cast_columns, oo, dd)
         best = np.minimum(best, max_dist)
         if world.rings.shape[0]:
             best = np.minimum(best, ray_cast_rings(world.rings, oo, dd, best, tol))

@@ -44,6 +44,20 @@ class World:
         return int(self.columns.shape[0] + self.rings.shape[0])
 
 
+def least_over_bounds_and_columns(world: World, bounds: bool, of_bounds, of_columns, a: np.ndarray,
+                                  b: np.ndarray) -> np.ndarray:
+    """(n,) the least of ``of_bounds(world.ceiling, a, b)`` (n,) when ``bounds`` (the ground and the
+    ceiling) and of ``of_columns(world.columns, a, b)`` (n, C) over the columns; +inf where there is
+    neither. The first step of a box clearance and of a ray cast (a, b: centres and half extents,
+    or origins and directions, (n, 3)); the rings follow with their own bound."""
+    best = np.full(a.shape[0], np.inf)
+    if bounds:
+        best = np.minimum(best, of_bounds(world.ceiling, a, b))
+    if world.columns.shape[0]:
+        best = np.minimum(best, of_columns(world.columns, a, b).min(axis=1))
+    return best
+
+
 def ring_frames(rings: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centre, unit axis and two in-plane unit vectors of each ring.
 

@@ -39,6 +39,8 @@ class NetworkConfig:
             raise ValueError(f"channels must be positive integers, got {list(self.channels)}")
 
 
+# Five float fields with their docstrings (render/stage.py's RenderTask has the same shape): fields, not
+# shared logic, so `duplicates` pairs them and they stay.
 @dataclass(frozen=True)
 class InputNorm:
     """How raw inputs are scaled before the network (one source for training and inference)."""

@@ -12,7 +12,8 @@ Order of calls: :func:`write_model` (the train stage) / :func:`read_model_file` 
 hash, the config's own hash, each weight's name, shape, dtype, finiteness and magnitude — the
 checks ``inspect`` runs — then the arrays; never unpickles) → :func:`load_network` (a network in
 eval mode) → :func:`load_trained` (also the ``common`` config it was trained with) →
-:func:`check_settings` (refuse a run's settings that contradict the model, by key). Every reader
+:func:`check_settings` (refuse a run's settings that contradict the model, by key; in
+:mod:`e2eplan.model.settings_check`, re-exported here). Every reader
 of a model (fly, bench, ``train --init``, ``LearnedPlanner.from_files``, the sim) goes through
 :func:`read_model_file`; :attr:`ModelFile.content_sha256` is the hash recomputed from what was read.
 """
@@ -25,7 +26,7 @@ import math
 import os
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, Iterable, Mapping
+from typing import Any, Mapping
 
 import h5py
 import numpy as np
@@ -33,6 +34,7 @@ import numpy as np
 from e2eplan.artifacts import Schema, open_artifact, register_schema, verified_content_sha256, write_artifact, write_dataset
 from e2eplan.errors import ArtifactError, ConfigError
 from e2eplan.model.config import Architecture, InputNorm
+from e2eplan.model.settings_check import SETTINGS_KEYS, check_settings  # noqa: F401 (re-exported: the public names stay here)
 
 WEIGHTS = "weights"
 """Group holding one dataset per state-dict entry."""
@@ -43,10 +45,6 @@ MODES = ("imitation", "joint")
 MAX_ABS_WEIGHT = 1.0e6
 """Largest |value| accepted in a weight: trained weights and the library (metres within the
 horizon) are orders of magnitude below it; beyond it the float32 forward pass overflows."""
-SETTINGS_KEYS = ("pieces", "lam", "horizon", "rho", "limits", "camera")
-"""``common`` keys (sections: every key inside) whose value the learned planner takes from the model
-file: a run's value that differs is refused by :func:`check_settings` (``drone_radius`` is the
-simulated vehicle's, not the model's)."""
 
 
 # --------------------------------------------------------------------------- the network's layout
@@ -338,42 +336,6 @@ def load_trained(path: str | os.PathLike):
     the bench and ``train --init``."""
     net, mf = load_network(path)
     return net, mf, trained_common(mf)
-
-
-# --------------------------------------------------------------------------- settings against the model
-
-
-def _leaves(obj: Any, prefix: str) -> dict[str, Any]:
-    if dataclasses.is_dataclass(obj):
-        obj = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
-    if isinstance(obj, Mapping):
-        out: dict[str, Any] = {}
-        for k, v in obj.items():
-            out.update(_leaves(v, f"{prefix}{k}."))
-        return out
-    return {prefix[:-1]: obj}
-
-
-def _same(a: Any, b: Any) -> bool:
-    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool) and not isinstance(b, bool):
-        return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=0.0)
-    return a == b
-
-
-def check_settings(model_common: Any, params_common: Any, path: str | os.PathLike, *, allow: Iterable[str] = ()) -> None:
-    """Refuse (ConfigError, exit 2) a run whose ``common`` settings contradict the model's: each
-    key of :data:`SETTINGS_KEYS` (``common.pieces``, ``common.lam``, ``common.horizon``,
-    ``common.rho``, ``common.limits.*``, ``common.camera.*``: width, height, hfov_deg, near, far)
-    that differs, named with the value the model was trained with. ``allow``: keys the caller
-    overrides on purpose (``limits.v_max`` for the bench's speed sweep)."""
-    allowed = {a.removeprefix("common.") for a in allow}
-    have = _leaves({k: getattr(params_common, k) for k in SETTINGS_KEYS}, "")
-    want = _leaves({k: getattr(model_common, k) for k in SETTINGS_KEYS}, "")
-    wrong = [k for k in sorted(set(have) | set(want)) if k not in allowed and not _same(have.get(k), want.get(k))]
-    if wrong:
-        shown = ", ".join(f"common.{k}={have.get(k)!r}" for k in wrong)
-        trained = ", ".join(f"common.{k}={want.get(k)!r}" for k in wrong)
-        raise ConfigError(f"{shown} contradicts the model {path}: it was trained with {trained} (set those, or train a model for these)")
 
 
 # --------------------------------------------------------------------------- writing

@@ -40,6 +40,17 @@ def _worlds_path_of(f, dataset_path: Path) -> Path:
     return p
 
 
+def _save_figure(fig, png: Path, title: str) -> Path:
+    """Title ``fig`` (fontsize 9), write it to ``png`` (its folder made) and close it → ``png``."""
+    import matplotlib.pyplot as plt
+
+    fig.suptitle(title, fontsize=9)
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png)
+    plt.close(fig)
+    return png
+
+
 def save_depth_preview(
     dataset_path: str | os.PathLike, worlds_path: str | os.PathLike | None, png: str | os.PathLike, n: int = 4
 ) -> Path:
@@ -101,12 +112,8 @@ def save_depth_preview(
         ax.yaxis.label.set_size(7)
     cbar = fig.colorbar(im, ax=list(axes[0]), shrink=0.95, pad=0.01)
     cbar.set_label(f"z-depth (m), far = {cam.far:g} = no return", fontsize=8)
-    fig.suptitle(f"{dataset_path.name}: {renderer} depth {cam.width}x{cam.height}, hfov {cam.hfov_deg:g}°; "
-                 "blue: camera field of view; dots: the expert's constraint points (inspect --sample N for one sample with its cubes)", fontsize=9)
-    png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png)
-    plt.close(fig)
-    return png
+    return _save_figure(fig, png, f"{dataset_path.name}: {renderer} depth {cam.width}x{cam.height}, hfov {cam.hfov_deg:g}°; "
+                        "blue: camera field of view; dots: the expert's constraint points (inspect --sample N for one sample with its cubes)")
 
 
 # --------------------------------------------------------------------------- one sample with its labels
@@ -244,9 +251,5 @@ def save_sample_png(
         ax.set_xlabel("x (m)", fontsize=7)
         ax.set_ylabel(("y" if j == 1 else "z") + " (m)", fontsize=7)
     axes[1].legend(loc="lower right", fontsize=6, markerscale=1.5, framealpha=0.85)
-    fig.suptitle(f"{dataset_path.name}: sample {sample} with its labels; cubes: half side label_box_half about "
-                 "label_box_center (planning frame)", fontsize=9)
-    png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png)
-    plt.close(fig)
-    return png
+    return _save_figure(fig, png, f"{dataset_path.name}: sample {sample} with its labels; cubes: half side label_box_half about "
+                        "label_box_center (planning frame)")
