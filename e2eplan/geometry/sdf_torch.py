@@ -9,13 +9,14 @@ B x P x (n + m) elements.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Sequence
 
 import numpy as np
 import torch
 
 from e2eplan.geometry.checks import GeometryError
-from e2eplan.geometry.formulas import Ops, column_sd, ring_local, torus_sd
+from e2eplan.geometry.formulas import column_sd, ring_local, torch_ops, torus_sd
 from e2eplan.geometry.world import World
 
 SQRT_FLOOR = 1e-24
@@ -26,12 +27,10 @@ def safe_sqrt(x: torch.Tensor) -> torch.Tensor:
     return torch.sqrt(torch.clamp(x, min=SQRT_FLOOR))
 
 
-TORCH_OPS = Ops(
-    sqrt=safe_sqrt,
-    relu=lambda x: torch.clamp(x, min=0.0),
-    maximum=torch.maximum,
-    abs=torch.abs,
-)
+TORCH_OPS = dataclasses.replace(torch_ops(), sqrt=safe_sqrt,
+                                relu=lambda x: torch.clamp(x, min=0.0))
+"""The torch :class:`~e2eplan.geometry.formulas.Ops` of the distances: a safe square root and a
+relu by ``clamp`` (its gradient at 0 is 1, torch.relu's is 0: kept as the losses were trained)."""
 
 
 def _check_last(t: torch.Tensor, k: int, name: str) -> None:

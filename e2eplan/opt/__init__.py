@@ -1,7 +1,8 @@
 """Corridor trajectory optimisation: penalties, batched solvers and (later) the torch layer.
 
 ``plan_in_cubes`` / ``plan_in_cubes_batch`` (numpy in, numpy out); the torch objective for
-autograd is :func:`e2eplan.opt.objective_torch.total_cost`. Importing this package imports no
+autograd is :func:`e2eplan.opt.objective_torch.total_cost` (the one objective of
+:mod:`e2eplan.opt.objective` on torch tensors). Importing this package imports no
 torch and compiles nothing (numba kernels compile, or load
 from the on-disk cache, on the first solve).
 """

@@ -38,7 +38,7 @@ from e2eplan.opt.penalties import (cube_axis_dd_s, cube_axis_s, cube_axis_sides_
                                    norm_limit_hvp_s, norm_limit_s, prev_cube, sample_role,
                                    thrust_hvp_s, thrust_s, tilt_hvp_s, tilt_s)
 from e2eplan.traj import banded, minco, timemap
-from e2eplan.traj._jit import jitable
+from e2eplan.traj._jit import inline_jitable, jitable
 from e2eplan.traj.poly import NCOEF, add_basis_row, derivs_at
 
 
@@ -107,6 +107,30 @@ def _within_limits(st, prm) -> bool:
     return prm.pen_cos_tilt * math.sqrt(ff) < fz
 
 
+@inline_jitable
+def sample_cubes(st, centers, half, k: int, point: bool, prev: bool, this: bool, head_in: bool,
+                 prm):
+    """The cubes of one penalty sample (position st[0], role from
+    :func:`~e2eplan.opt.penalties.sample_role`) → (kp, out_k, out_p): the between-points
+    sample's previous cube kp (−1 for none, :func:`~e2eplan.opt.penalties.prev_cube`) and
+    whether the sample lies outside cube k (when it is k's point or between-points sample) and
+    outside cube kp, each shrunk by cube_margin. Inlined (a call passing the arrays costs
+    ~100 ns of reference counting, as much as the rest of the sample, and almost every sample
+    is inside its cubes: penalty and gradient 0)."""
+    kp = -1
+    if not point and prm.w_between > 0.0 and prev:
+        kp = prev_cube(k, head_in)
+    own = point or (prm.w_between > 0.0 and this)
+    out_k = False
+    out_p = False
+    for d in range(3):
+        if own and abs(st[0, d] - centers[k, d]) > half[k, d] - prm.cube_margin:
+            out_k = True
+        if kp >= 0 and abs(st[0, d] - centers[kp, d]) > half[kp, d] - prm.cube_margin:
+            out_p = True
+    return kp, out_k, out_p
+
+
 @jitable
 def penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, wv, wa,
                      gcen=None, ghalf=None) -> float:
@@ -132,20 +156,7 @@ def penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, w
                 wp[d] = 0.0
                 wv[d] = 0.0
                 wa[d] = 0.0
-            # the membership tests are written out here, not called: a call that passes the
-            # arrays costs ~100 ns of reference counting, as much as the rest of the sample, and
-            # almost every sample is inside its cubes (penalty and gradient 0)
-            kp = -1
-            if not point and prm.w_between > 0.0 and prev:
-                kp = prev_cube(k, head_in)
-            own = point or (prm.w_between > 0.0 and this)
-            out_k = False
-            out_p = False
-            for d in range(3):
-                if own and abs(st[0, d] - centers[k, d]) > half[k, d] - prm.cube_margin:
-                    out_k = True
-                if kp >= 0 and abs(st[0, d] - centers[kp, d]) > half[kp, d] - prm.cube_margin:
-                    out_p = True
+            kp, out_k, out_p = sample_cubes(st, centers, half, k, point, prev, this, head_in, prm)
             for kk, out, w in ((k, out_k, prm.w_cube if point else prm.w_between), (kp, out_p, prm.w_between)):
                 if out:
                     m = prm.cube_margin
@@ -354,11 +365,7 @@ def _energy_partials_jvp(c, cd, T, Td, gcd) -> None:
     """gcd (6N, 3) += the derivative of :func:`e2eplan.traj.minco.energy_partials`' ∂E/∂c
     along (ċ = cd, Ṫ = Td) (its formulas differentiated once more)."""
     for i in range(T.shape[0]):
-        t1 = T[i]
-        t2 = t1 * t1
-        t3 = t2 * t1
-        t4 = t2 * t2
-        t5 = t4 * t1
+        t1, t2, t3, t4, t5 = minco.time_powers(T[i])
         td = Td[i]
         for d in range(3):
             c3, c4, c5 = c[6 * i + 3, d], c[6 * i + 4, d], c[6 * i + 5, d]
@@ -409,17 +416,7 @@ def _penalty_partials_jvp(n_pieces, c, cd, T, Td, head, centers, half, prm, gcd,
                 wvd[d] = 0.0
                 wad[d] = 0.0
             k, point, prev, this = sample_role(i, j, ks, lam)
-            kp = -1
-            if not point and prm.w_between > 0.0 and prev:
-                kp = prev_cube(k, head_in)
-            own = point or (prm.w_between > 0.0 and this)
-            out_k = False
-            out_p = False
-            for d in range(3):
-                if own and abs(st[0, d] - centers[k, d]) > half[k, d] - m:
-                    out_k = True
-                if kp >= 0 and abs(st[0, d] - centers[kp, d]) > half[kp, d] - m:
-                    out_p = True
+            kp, out_k, out_p = sample_cubes(st, centers, half, k, point, prev, this, head_in, prm)
             for kk, out, w in ((k, out_k, prm.w_cube if point else prm.w_between), (kp, out_p, prm.w_between)):
                 if out:
                     for d in range(3):

@@ -18,7 +18,7 @@
    through ``unroll_iterations`` damped Newton iterations from the warm start (for comparison).
    On the CPU the torch objective is not evaluated at all: J, the energy and the dense check at
    x* come from one compiled call (:func:`e2eplan.opt.kernels.finish_batch`) and the backward is
-   compiled too (:class:`_NumbaImplicit`: v = (H + εI)⁻¹ ∂L/∂x*, then the exact mixed
+   compiled too (:class:`~e2eplan.opt.compiled_autograd.NumbaImplicit`: v = (H + εI)⁻¹ ∂L/∂x*, then the exact mixed
    derivative ∂/∂φ [vᵀ∇ₓJ] by :func:`e2eplan.opt.kernels.param_grad_jvp`), the same numbers as
    the autograd graph of :func:`~e2eplan.opt.implicit.implicit_output` up to round-off, at a
    fraction of its time (benchmarks/bench_joint.py). :func:`trajectory_energy` likewise.
@@ -46,6 +46,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from e2eplan.opt.compiled_autograd import (NumbaEnergy, NumbaSolution, float64_array,
+                                           numba_implicit_output)
 from e2eplan.opt.config import DEFAULT_RHO, Limits, SolverOptions
 from e2eplan.opt.errors import PlanInputError
 from e2eplan.opt.implicit import implicit_output
@@ -53,65 +55,6 @@ from e2eplan.opt.newton_torch import newton
 from e2eplan.opt.objective_torch import cost_terms, cost_x, dense_violation, durations, split_x
 from e2eplan.opt.problem import pack_x, validate_options
 from e2eplan.traj import minco_torch
-
-
-def _np(t: torch.Tensor) -> np.ndarray:
-    """A tensor as a contiguous float64 numpy array (detached, on the CPU)."""
-    return np.ascontiguousarray(t.detach().double().cpu().numpy())
-
-
-@dataclass
-class _NumbaSolution:
-    """The CPU path's solutions and what its implicit backward needs (float64 numpy)."""
-
-    x: np.ndarray
-    """(B, n) x*."""
-    L: np.ndarray
-    """(B, n, n) lower Cholesky factor of H + μI (:func:`e2eplan.opt.kernels.finish_batch`)."""
-    step_ok: np.ndarray
-    """(B,) bool: that factor is the first shift's and the Newton step at x* is finite."""
-    problem: tuple
-    """(head, tail (B, 3, 3), centers, half (B, M, 3), KernelParams, pieces)."""
-
-
-class _NumbaImplicit(torch.autograd.Function):
-    """x* with the implicit derivative of :func:`e2eplan.opt.implicit.implicit_output`, its
-    backward compiled (:func:`e2eplan.opt.kernels.implicit_vjp_batch`): no autograd graph of
-    the objective, the same gradient (the mixed derivative by hand, exact). Differentiable once
-    (a second derivative through the layer needs ``solver="torch"``)."""
-
-    @staticmethod
-    def forward(ctx, x, head, tail, centers, half, sol, ok):
-        ctx.sol, ctx.ok, ctx.half_shape = sol, ok, tuple(half.shape)
-        return x.detach().clone()
-
-    @staticmethod
-    @torch.autograd.function.once_differentiable
-    def backward(ctx, grad_x):
-        from e2eplan.opt import kernels
-
-        sol = ctx.sol
-        head, tail, centers, half, prm, pieces = sol.problem
-        B, M = centers.shape[:2]
-        gh, gt = np.empty((B, 3, 3)), np.empty((B, 3, 3))
-        gc, gs = np.empty((B, M, 3)), np.empty((B, M, 3))
-        kernels.implicit_vjp_batch(sol.x, _np(grad_x), sol.L, ctx.ok, pieces, head, tail, centers,
-                                   half, prm, gh, gt, gc, gs)
-        if len(ctx.half_shape) == 2:
-            gs = gs.sum(-1)
-        as_t = lambda a: torch.as_tensor(a, dtype=grad_x.dtype, device=grad_x.device)  # noqa: E731
-        need = ctx.needs_input_grad
-        return (None, *(as_t(a) if need[i + 1] else None for i, a in enumerate((gh, gt, gc, gs))),
-                None, None)
-
-
-def numba_implicit_output(x_value: torch.Tensor, params: tuple, sol: _NumbaSolution,
-                          mask: torch.Tensor) -> torch.Tensor:
-    """The CPU twin of :func:`e2eplan.opt.implicit.implicit_output` at the polished x*:
-    value x*, gradient −(H + μI)⁻¹∇²ₓφJ in ``params`` = (head, tail, centers, half) on the
-    samples where ``mask`` and ``sol.step_ok`` hold (zero elsewhere)."""
-    ok = np.ascontiguousarray(sol.step_ok & mask.detach().cpu().numpy())
-    return _NumbaImplicit.apply(x_value, *params, sol, ok)
 
 
 class Backward(str, Enum):
@@ -272,7 +215,7 @@ class CubeTrajectoryLayer(nn.Module):
             return sol.x, sol.iterations, sol.status
         from e2eplan.opt.planner import plan_in_cubes_batch
 
-        res = plan_in_cubes_batch(*(_np(a) for a in (head, tail, centers, half)), self.limits,
+        res = plan_in_cubes_batch(*(float64_array(a) for a in (head, tail, centers, half)), self.limits,
                                   rho=self.rho, options=self.options, pieces=self.pieces)
         dev = centers.device
         as_t = lambda a, dt: torch.as_tensor(np.asarray(a), dtype=dt, device=dev)  # noqa: E731
@@ -284,11 +227,11 @@ class CubeTrajectoryLayer(nn.Module):
         from e2eplan.opt.planner import plan_in_cubes_batch, polish_batch
         from e2eplan.opt.problem import unpack_x
 
-        arrays = [_np(a) for a in (head, tail, centers, half)]
+        arrays = [float64_array(a) for a in (head, tail, centers, half)]
         polish = lambda x0, rows: polish_batch(  # noqa: E731
             x0, *(a[rows] for a in arrays), self.limits, rho=self.rho, options=self.options,
             pieces=self.pieces, steps=self.polish_steps, grad_tol=self.polish_target, damping=self.damping)
-        x_np = _np(x)
+        x_np = float64_array(x)
         rows = np.arange(x_np.shape[0])
         xs, H, cost, _, gnorm, _, _ = polish(x_np, rows)
         stationary = np.isfinite(gnorm) & (gnorm <= self.polish_tol * np.maximum(1.0, np.abs(cost)))  # forward()'s rule
@@ -307,14 +250,14 @@ class CubeTrajectoryLayer(nn.Module):
 
     def _finish_numba(self, head, tail, centers, half, x, H):
         """J, energy and the dense check at the polished x (B, n) and the Hessian's factor, in
-        one compiled call → (cost, energy, max_violation (B,) float64 tensors, _NumbaSolution)."""
+        one compiled call → (cost, energy, max_violation (B,) float64 tensors, NumbaSolution)."""
         from e2eplan.opt import kernels
         from e2eplan.opt.problem import pack_params, prepare_batch
 
-        h, t, c, s, lam = prepare_batch(*(_np(a) for a in (head, tail, centers, half)), self.pieces,
+        h, t, c, s, lam = prepare_batch(*(float64_array(a) for a in (head, tail, centers, half)), self.pieces,
                                         self.options)
         prm = pack_params(self.limits, self.options, self.rho, lam)
-        x_np, H_np = _np(x), _np(H)
+        x_np, H_np = float64_array(x), float64_array(H)
         B, n = x_np.shape
         L = np.zeros((B, n, n))
         cost, energy, viol = np.empty(B), np.empty(B), np.empty(B)
@@ -322,7 +265,7 @@ class CubeTrajectoryLayer(nn.Module):
         kernels.finish_batch(x_np, self.pieces, h, t, c, s, prm, self.damping, H_np, L, cost, energy,
                              viol, step_ok)
         as_t = lambda a: torch.as_tensor(a, dtype=torch.float64, device=centers.device)  # noqa: E731
-        return as_t(cost), as_t(energy), as_t(viol), _NumbaSolution(x_np, L, step_ok, (h, t, c, s, prm, self.pieces))
+        return as_t(cost), as_t(energy), as_t(viol), NumbaSolution(x_np, L, step_ok, (h, t, c, s, prm, self.pieces))
 
     def _warm_start(self, head, tail, centers) -> torch.Tensor:
         """The solver's warm start (cube centres, durations from distance / speed) as x (B, 4N−3)."""
@@ -414,40 +357,14 @@ def trajectory_coefficients(head: torch.Tensor, tail: torch.Tensor, q: torch.Ten
     return minco_torch.coefficients(head, tail, q, T)
 
 
-class _EnergyNumba(torch.autograd.Function):
-    """∫‖jerk‖² dt by :func:`e2eplan.opt.kernels.energy_batch`: value and exact gradient in one
-    compiled call (no batched dense solve, no autograd graph); differentiable once."""
-
-    @staticmethod
-    def forward(ctx, head, tail, q, T):
-        from e2eplan.opt import kernels
-
-        kernels.ensure_fresh_cache()
-        B, N = T.shape
-        E = np.empty(B)
-        gh, gt, gq, gT = np.empty((B, 3, 3)), np.empty((B, 3, 3)), np.empty((B, N - 1, 3)), np.empty((B, N))
-        kernels.energy_batch(_np(head), _np(tail), _np(q), _np(T), E, gh, gt, gq, gT)
-        ctx.grads = (gh, gt, gq, gT)
-        return torch.as_tensor(E, dtype=T.dtype)
-
-    @staticmethod
-    @torch.autograd.function.once_differentiable
-    def backward(ctx, grad_E):
-        w = grad_E.detach().to(torch.float64).numpy()
-        out = []
-        for need, g in zip(ctx.needs_input_grad, ctx.grads):
-            out.append(torch.as_tensor(w.reshape(-1, *[1] * (g.ndim - 1)) * g, dtype=grad_E.dtype) if need else None)
-        return tuple(out)
-
-
 def trajectory_energy(head: torch.Tensor, tail: torch.Tensor, q: torch.Tensor, T: torch.Tensor) -> torch.Tensor:
     """∫‖jerk‖² dt (B,) of the layer's output (differentiable in all four; head, tail (B, 3, 3),
     q (B, N−1, 3), T (B, N)). On CPU tensors of one floating dtype, the compiled value and
-    gradient (:class:`_EnergyNumba`, once differentiable); elsewhere (a GPU, mixed dtypes)
+    gradient (:class:`~e2eplan.opt.compiled_autograd.NumbaEnergy`, once differentiable); elsewhere (a GPU, mixed dtypes)
     the torch MINCO solve."""
     args = (head, tail, q, T)
     dtypes = {a.dtype for a in args}
     if all(a.device.type == "cpu" for a in args) and len(dtypes) == 1 and next(iter(dtypes)).is_floating_point \
             and T.dim() == 2 and T.shape[1] >= 1 and q.shape == (T.shape[0], T.shape[1] - 1, 3):
-        return _EnergyNumba.apply(*args)
+        return NumbaEnergy.apply(*args)
     return minco_torch.energy(minco_torch.coefficients(head, tail, q, T), T)

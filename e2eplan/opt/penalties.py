@@ -13,9 +13,8 @@ position, velocity or acceleration:
 term is :func:`cube_penalty` at the samples between two constraint points, each against the
 cube of the nearer point (:func:`between_owner`).
 
-The vectorised bodies take an :class:`Ops` namespace (as :mod:`e2eplan.geometry.formulas`): the
-numpy reference (:mod:`e2eplan.opt.objective`, ``NUMPY_OPS``) and the torch objective
-(:mod:`e2eplan.opt.objective_torch`, ``TORCH_OPS``) both call them; the numba kernels use the
+The vectorised bodies take the package's :class:`~e2eplan.geometry.formulas.Ops` namespace: the
+one objective (:mod:`e2eplan.opt.objective`, numpy or torch) calls them; the numba kernels use the
 scalar twins (``*_s``, jitable), which the tests hold equal to the vectorised bodies and to
 finite differences.
 """
@@ -23,57 +22,13 @@ finite differences.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any, Callable
 
 import numpy as np
 
+from e2eplan.geometry.formulas import Ops
 from e2eplan.opt.config import penalty_limits
 from e2eplan.opt.constants import NORM_EPS
 from e2eplan.traj._jit import jitable
-
-
-@dataclass(frozen=True)
-class Ops:
-    """Elementwise functions whose names differ between numpy and torch: ``sqrt``,
-    ``clip(x, lo, hi)``, ``relu`` = max(x, 0), ``stack(list, axis)``, ``where(cond, a, b)``,
-    ``amax(x, axis)``, ``cat(list, axis)``; ``const(a, like)``: the numpy array a as an array of like's kind
-    (dtype, device)."""
-
-    sqrt: Callable[[Any], Any]
-    clip: Callable[[Any, float, float], Any]
-    relu: Callable[[Any], Any]
-    stack: Callable[[list, int], Any]
-    const: Callable[[Any, Any], Any]
-    where: Callable[[Any, Any, Any], Any]
-    amax: Callable[[Any, int], Any]
-    cat: Callable[[list, int], Any]
-
-
-NUMPY_OPS = Ops(sqrt=np.sqrt, clip=np.clip, relu=lambda x: np.maximum(x, 0.0), stack=np.stack,
-                const=lambda a, like: np.asarray(a), where=np.where,
-                amax=lambda x, axis: np.max(x, axis=axis), cat=np.concatenate)
-
-
-def torch_ops() -> Ops:
-    """The torch :class:`Ops` (imports torch only when asked for)."""
-    import torch
-
-    def const(a, like):
-        a = np.asarray(a)
-        dtype = torch.int64 if a.dtype.kind in "iu" else (torch.bool if a.dtype == bool
-                                                          else like.dtype)
-        return torch.as_tensor(a, dtype=dtype, device=like.device)
-
-    def where(cond, a, b):
-        like = a if torch.is_tensor(a) else b
-        as_t = lambda v: v if torch.is_tensor(v) else torch.as_tensor(  # noqa: E731
-            v, dtype=like.dtype, device=like.device)
-        return torch.where(cond, as_t(a), as_t(b))
-
-    return Ops(sqrt=torch.sqrt, clip=torch.clamp, relu=torch.relu, stack=torch.stack,
-               const=const, where=where, amax=lambda x, axis: torch.amax(x, dim=axis),
-               cat=torch.cat)
 
 
 # ---------------------------------------------------------------------------- vectorised

@@ -22,7 +22,7 @@ from e2eplan.opt.constants import NOT_FINITE
 from e2eplan.opt.newton_torch import newton
 from e2eplan.opt.objective_torch import cost_x, dense_violation, durations, join_x, ops, split_x
 from e2eplan.opt.problem import finish, pack_x, warm_start
-from e2eplan.traj import minco_torch
+from e2eplan.traj import minco_torch, timemap
 
 BACKTRACK_STEPS = 30
 """Largest number of step halvings of one Newton line search."""
@@ -52,7 +52,7 @@ def warm_start_x(head, tail, centers, pieces: int, options: SolverOptions) -> to
     """The warm start (:func:`e2eplan.opt.problem.warm_start`) as x (B, 4N−3) on the inputs'
     device."""
     q0, T0 = warm_start(head, tail, centers, pieces, options, ops())
-    tau = minco_torch.T_to_tau((T0 - options.duration_floor).clamp(min=1e-9))
+    tau = timemap.T_to_tau((T0 - options.duration_floor).clamp(min=1e-9))
     return join_x(q0, tau)
 
 

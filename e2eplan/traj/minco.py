@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from e2eplan.traj._jit import jitable
+from e2eplan.traj._jit import inline_jitable, jitable
 
 from e2eplan.traj import banded
 from e2eplan.traj.poly import FALLING, NCOEF
@@ -91,17 +91,22 @@ def fill_rhs(head: np.ndarray, tail: np.ndarray, q: np.ndarray, b: np.ndarray) -
 
 
 @jitable
+def time_powers(t: float):
+    """(t, t², t³, t⁴, t⁵) of a piece's duration, for the energy's polynomials in T."""
+    t2 = t * t
+    t3 = t2 * t
+    t4 = t2 * t2
+    return t, t2, t3, t4, t4 * t
+
+
+@jitable
 def energy_partials(c: np.ndarray, T: np.ndarray, grad_c: np.ndarray,
                     grad_T: np.ndarray) -> float:
     """c (6N, 3), T (N,) → E = Σ_i ∫₀^{T_i} ‖jerk‖² dt; adds ∂E/∂c to grad_c and ∂E/∂T|c to
     grad_T (explicit partials, before the adjoint)."""
     e = 0.0
     for i in range(T.shape[0]):
-        t1 = T[i]
-        t2 = t1 * t1
-        t3 = t2 * t1
-        t4 = t2 * t2
-        t5 = t4 * t1
+        t1, t2, t3, t4, t5 = time_powers(T[i])
         dt = 0.0
         for d in range(3):
             c3 = c[6 * i + 3, d]
@@ -116,6 +121,21 @@ def energy_partials(c: np.ndarray, T: np.ndarray, grad_c: np.ndarray,
                    + 720.0 * c3 * c5 * t2 + 2880.0 * c4 * c5 * t3 + 3600.0 * c5 * c5 * t4)
         grad_T[i] += dt
     return e
+
+
+@inline_jitable
+def _row_term(c: np.ndarray, grad_c: np.ndarray, t: float, i: int, k: int, ri: int,
+              row: np.ndarray) -> float:
+    """νᵀ (∂A/∂T_i) c of one row ri of A that holds β_k(T_i) of piece i: Σ_d ν[ri, d] ·
+    β_{k+1}(T_i)·c_i[:, d] (ν = grad_c, the adjoint; row (6,) work)."""
+    deriv_row(t, k + 1, row)
+    s = 0.0
+    for d in range(3):
+        v = 0.0
+        for n in range(NCOEF):
+            v += row[n] * c[6 * i + n, d]
+        s += grad_c[ri, d] * v
+    return s
 
 
 @jitable
@@ -140,27 +160,10 @@ def propagate_adjoint(T: np.ndarray, c: np.ndarray, adjoint: np.ndarray, grad_T:
         for d in range(3):
             grad_q[i, d] = grad_c[6 * i + 5, d]
         for r in range(6):
-            k = int(JOINT_ROWS[r, 0])
-            ri = 6 * i + 3 + r
-            deriv_row(T[i], k + 1, row)
-            s = 0.0
-            for d in range(3):
-                v = 0.0
-                for n in range(NCOEF):
-                    v += row[n] * c[6 * i + n, d]
-                s += grad_c[ri, d] * v
-            grad_T[i] -= s
+            grad_T[i] -= _row_term(c, grad_c, T[i], i, int(JOINT_ROWS[r, 0]), 6 * i + 3 + r, row)
     last = n_pieces - 1
     for k in range(3):
-        ri = 6 * n_pieces - 3 + k
-        deriv_row(T[last], k + 1, row)
-        s = 0.0
-        for d in range(3):
-            v = 0.0
-            for n in range(NCOEF):
-                v += row[n] * c[6 * last + n, d]
-            s += grad_c[ri, d] * v
-        grad_T[last] -= s
+        grad_T[last] -= _row_term(c, grad_c, T[last], last, k, 6 * n_pieces - 3 + k, row)
 
 
 def _check(head, tail, q, T):
@@ -287,66 +290,49 @@ def factor_sparse(ab: np.ndarray, count: np.ndarray, index: np.ndarray) -> None:
                 ab[i, p + j - i] -= lik * ab[k, p + j - k]
 
 
-@jitable
-def solve_sparse(ab: np.ndarray, count: np.ndarray, index: np.ndarray,
-                 rhs: np.ndarray) -> None:
-    """In place: rhs (6N, 3) ← A⁻¹ rhs, ab from :func:`factor_sparse` (as :func:`banded.solve`)."""
+@inline_jitable
+def _sweep(ab: np.ndarray, count: np.ndarray, index: np.ndarray, rhs: np.ndarray, kind: int,
+           forward: bool, divide: bool, transposed: bool) -> None:
+    """One substitution sweep with a :func:`factor_sparse` factor, in place on rhs (6N, 3):
+    for j = 0 … 6N−1 (``forward``) or back down, r = rhs[j] (÷ the diagonal and written back
+    when ``divide``), then rhs[i] −= a·r for the stored entries i of ``index[kind, j]``, a from
+    column j of the factor (ab[i, p + j − i]) or, ``transposed``, from its row j."""
     p = BAND
     n = ab.shape[0]
-    for j in range(n):
+    for jj in range(n):
+        j = jj if forward else n - 1 - jj
         r0 = rhs[j, 0]
         r1 = rhs[j, 1]
         r2 = rhs[j, 2]
-        for a in range(count[L_COL, j]):
-            i = index[L_COL, j, a]
-            lij = ab[i, p + j - i]
-            rhs[i, 0] -= lij * r0
-            rhs[i, 1] -= lij * r1
-            rhs[i, 2] -= lij * r2
-    for j in range(n - 1, -1, -1):
-        inv = 1.0 / ab[j, p]
-        r0 = rhs[j, 0] * inv
-        r1 = rhs[j, 1] * inv
-        r2 = rhs[j, 2] * inv
-        rhs[j, 0] = r0
-        rhs[j, 1] = r1
-        rhs[j, 2] = r2
-        for a in range(count[U_COL, j]):
-            i = index[U_COL, j, a]
-            uij = ab[i, p + j - i]
-            rhs[i, 0] -= uij * r0
-            rhs[i, 1] -= uij * r1
-            rhs[i, 2] -= uij * r2
+        if divide:
+            inv = 1.0 / ab[j, p]
+            r0 = r0 * inv
+            r1 = r1 * inv
+            r2 = r2 * inv
+            rhs[j, 0] = r0
+            rhs[j, 1] = r1
+            rhs[j, 2] = r2
+        for a in range(count[kind, j]):
+            i = index[kind, j, a]
+            f = ab[j, p + i - j] if transposed else ab[i, p + j - i]
+            rhs[i, 0] -= f * r0
+            rhs[i, 1] -= f * r1
+            rhs[i, 2] -= f * r2
+
+
+@jitable
+def solve_sparse(ab: np.ndarray, count: np.ndarray, index: np.ndarray,
+                 rhs: np.ndarray) -> None:
+    """In place: rhs (6N, 3) ← A⁻¹ rhs, ab from :func:`factor_sparse` (as :func:`banded.solve`):
+    L (unit diagonal) forward by its columns, then U backward by its columns."""
+    _sweep(ab, count, index, rhs, L_COL, True, False, False)
+    _sweep(ab, count, index, rhs, U_COL, False, True, False)
 
 
 @jitable
 def solve_transposed_sparse(ab: np.ndarray, count: np.ndarray, index: np.ndarray,
                             rhs: np.ndarray) -> None:
     """In place: rhs (6N, 3) ← A⁻ᵀ rhs, ab from :func:`factor_sparse` (as
-    :func:`banded.solve_transposed`)."""
-    p = BAND
-    n = ab.shape[0]
-    for j in range(n):
-        inv = 1.0 / ab[j, p]
-        r0 = rhs[j, 0] * inv
-        r1 = rhs[j, 1] * inv
-        r2 = rhs[j, 2] * inv
-        rhs[j, 0] = r0
-        rhs[j, 1] = r1
-        rhs[j, 2] = r2
-        for a in range(count[U_ROW, j]):
-            i = index[U_ROW, j, a]
-            uji = ab[j, p + i - j]
-            rhs[i, 0] -= uji * r0
-            rhs[i, 1] -= uji * r1
-            rhs[i, 2] -= uji * r2
-    for j in range(n - 1, -1, -1):
-        r0 = rhs[j, 0]
-        r1 = rhs[j, 1]
-        r2 = rhs[j, 2]
-        for a in range(count[L_ROW, j]):
-            i = index[L_ROW, j, a]
-            lji = ab[j, p + i - j]
-            rhs[i, 0] -= lji * r0
-            rhs[i, 1] -= lji * r1
-            rhs[i, 2] -= lji * r2
+    :func:`banded.solve_transposed`): Uᵀ forward by U's rows, then Lᵀ backward by L's rows."""
+    _sweep(ab, count, index, rhs, U_ROW, True, True, True)
+    _sweep(ab, count, index, rhs, L_ROW, False, False, True)

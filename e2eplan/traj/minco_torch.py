@@ -123,20 +123,6 @@ def energy(coeffs: torch.Tensor, T: torch.Tensor) -> torch.Tensor:
     return e.sum(dim=(-1, -2))
 
 
-def tau_to_T(tau: torch.Tensor) -> torch.Tensor:
-    """τ → T, the map of :mod:`e2eplan.traj.timemap` (both branches finite, so ``where`` is
-    safe under autograd)."""
-    return torch.where(tau > 0.0, (0.5 * tau + 1.0) * tau + 1.0,
-                       1.0 / ((0.5 * tau - 1.0) * tau + 1.0))
-
-
-def T_to_tau(T: torch.Tensor) -> torch.Tensor:
-    """T > 0 → τ, the inverse map of :func:`e2eplan.traj.timemap.T_to_tau`."""
-    up = torch.sqrt(2.0 * T.clamp(min=1.0) - 1.0) - 1.0
-    down = 1.0 - torch.sqrt((2.0 / T.clamp(max=1.0) - 1.0).clamp(min=0.0))
-    return torch.where(T > 1.0, up, down)
-
-
 def sample_pieces(coeffs: torch.Tensor, T: torch.Tensor, fractions: torch.Tensor,
                   deriv: int) -> torch.Tensor:
     """coeffs (B, N, 6, 3), T (B, N), fractions (S,) → (B, N, S, 3) at t = s·T_i."""

@@ -111,3 +111,24 @@ def test_torch_gradient_equals_numpy_gradient(small_world):
     _, g_np = signed_distance_and_grad(small_world, p)
     agree = np.linalg.norm(g.numpy() - g_np, axis=1) < 1e-9
     assert agree.mean() > 0.99  # ties between obstacles may pick either subgradient
+
+
+def test_one_ops_type_serves_numpy_torch_and_the_distances():
+    """geometry.formulas holds the package's one Ops: an array's library picks it (numpy for
+    anything but a tensor), and the distances' torch Ops is that one with a square root that
+    stays finite under autograd at 0 and a clamp relu (every other function shared)."""
+    import dataclasses
+
+    from e2eplan.geometry.formulas import NUMPY_OPS, Ops, ops_of, torch_ops
+    from e2eplan.geometry.sdf_torch import TORCH_OPS
+
+    assert ops_of(np.zeros(3)) is NUMPY_OPS and ops_of(0.5) is NUMPY_OPS
+    assert ops_of(torch.zeros(3)) is torch_ops() and isinstance(TORCH_OPS, Ops)
+    differ = [f.name for f in dataclasses.fields(Ops)
+              if getattr(TORCH_OPS, f.name) is not getattr(torch_ops(), f.name)]
+    assert differ == ["sqrt", "relu"]
+    x = torch.zeros(2, dtype=torch.float64, requires_grad=True)
+    (g,) = torch.autograd.grad(TORCH_OPS.sqrt(x).sum(), x)
+    assert torch.isfinite(g).all()
+    (g,) = torch.autograd.grad(torch_ops().sqrt(x + 1e-3).sum(), x)
+    assert torch.allclose(g, torch.full_like(g, 0.5 / 1e-3 ** 0.5))

@@ -132,6 +132,30 @@ def test_cost_terms_sum_to_total_and_batch_independent():
     assert torch.allclose(objective_torch.join_x(q, tau), X)
 
 
+@pytest.mark.parametrize("boxes", [False, True])
+def test_one_batched_body_for_numpy_and_torch(boxes):
+    """The objective is written once: its batched bodies take a numpy batch as they take a
+    torch one (each term per problem equal to round-off, the torch terms keep the dtype and
+    device), and the torch entry points are those bodies, not copies."""
+    probs = [perturbed_problem(s, boxes=boxes) for s in (3, 4, 5)]
+    xs = np.stack([p[0] for p in probs])
+    arrays = [np.stack(a) for a in zip(*[p[1:] for p in probs])]
+    q, tau = objective.split_x(xs, 4)
+    t_np = objective.cost_terms_batch(q, tau, *arrays, Limits(), RHO, OPTS)
+    qt, taut = objective.split_x(torch.tensor(xs), 4)
+    t_t = objective.cost_terms_batch(qt, taut, *(torch.tensor(a) for a in arrays), Limits(), RHO,
+                                     OPTS)
+    assert list(t_np) == list(t_t) == ["energy", "time", "cube", "between", "limits", "tie"]
+    for k in t_np:
+        assert isinstance(t_np[k], np.ndarray) and t_t[k].dtype == torch.float64
+        np.testing.assert_allclose(t_np[k], t_t[k].numpy(), rtol=1e-10, atol=1e-12)
+    assert min(t_np["cube"]) > 0 and min(t_np["limits"]) > 0  # active, so the check can fail
+    np.testing.assert_allclose(objective.cost_x(xs, *arrays, Limits(), RHO, OPTS),
+                               [numpy_eval(*p) for p in probs], rtol=1e-12)
+    assert objective_torch.cost_terms is objective.cost_terms_batch
+    assert np.array_equal(objective.join_x(q, tau), xs)
+
+
 @settings(max_examples=6, deadline=None)
 @given(seed=st.integers(0, 1000), boxes=st.booleans())
 def test_dense_check_numpy_torch_and_numba_agree(seed, boxes):

@@ -188,8 +188,7 @@ def test_shape_errors():
 def test_torch_system_matrix_cache_survives_torch_func_transforms():
     """The cached constant tensors of A(T) are made outside any torch.func transform: filled
     first inside a hessian, they still serve a later jacrev(grad) (torch 2.13 raised
-    "INTERNAL ASSERT FAILED ... escaped?" there), with the same numbers, and the T_to_tau twin
-    inverts the torch time map."""
+    "INTERNAL ASSERT FAILED ... escaped?" there), with the same numbers."""
     import torch
 
     from e2eplan.traj import minco_torch

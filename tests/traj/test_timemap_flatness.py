@@ -44,6 +44,31 @@ def test_twice_continuous_at_zero():
     assert second(1e-3) == pytest.approx(second(-1e-3), abs=1e-2)
 
 
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_torch_time_map_is_the_numpy_one_and_differentiates_to_dT_dtau(dtype):
+    """One body for both libraries: on torch tensors the maps give the numpy values (to the
+    dtype's round-off), keep dtype, invert each other, and autograd's dT/dτ is dT_dtau (the
+    τ ≤ 0 branch included, where the other branch is evaluated too)."""
+    import torch
+
+    dt = getattr(torch, dtype)
+    tau = torch.linspace(-4.0, 4.0, 41, dtype=dt, requires_grad=True)
+    T = timemap.tau_to_T(tau)
+    assert T.dtype == dt and torch.is_tensor(T)
+    rtol = 1e-15 if dtype == "float64" else 1e-6
+    np.testing.assert_allclose(T.detach().double().numpy(),
+                               timemap.tau_to_T(tau.detach().double().numpy()), rtol=rtol)
+    (g,) = torch.autograd.grad(T.sum(), tau)
+    assert torch.isfinite(g).all()
+    np.testing.assert_allclose(g.double().numpy(), timemap.dT_dtau(tau.detach().double().numpy()),
+                               rtol=10 * rtol)
+    torch.testing.assert_close(timemap.dT_dtau(tau.detach()), g)
+    torch.testing.assert_close(timemap.T_to_tau(T.detach()), tau.detach())
+    Ts = torch.tensor([0.05, 0.5, 1.0, 2.0, 30.0], dtype=dt)
+    np.testing.assert_allclose(timemap.T_to_tau(Ts).double().numpy(),
+                               timemap.T_to_tau(Ts.double().numpy()), rtol=rtol, atol=rtol)
+
+
 def test_flatness_hover_and_tilt():
     hover = np.zeros(3)
     assert flatness.thrust(hover) == pytest.approx(flatness.GRAVITY)
