@@ -40,14 +40,15 @@ at a grazing angle, may reach into the sphere by about a pixel at the sample's r
 1.25 cm per metre at 160 px and 90°). ``radius`` should cover that and the depth noise.
 
 **Cost.** :meth:`DepthGate.set_image` builds a banded 2-D sparse table of minima (window
-2^a × 2^b at every position, |a − b| ≤ 1; one ``np.minimum`` per table, 20 tables at 160×96,
-buffers made once per camera): O(H W log H). A footprint's minimum is then four look-ups (O(1)),
-exact for |a − b| ≤ 1 and otherwise a covering window that never reads larger than the true
-minimum. :meth:`DepthGate.check` is O(k S) numpy with S = horizon/dt samples, no loop over
-candidates; each older frame re-checks only the samples still unknown. Measured (160×96, numpy 2.4,
-one core of a shared 2-core machine): set_image 0.19 ms, check of k = 8 trajectories × 76
-samples 0.38 ms, about a hundred numpy calls of ~2 µs each. :func:`footprint_min_reference` is
-the direct numpy reference (a loop over samples).
+2^a × 2^b at every position, |a − b| ≤ 1; 20 tables at 160×96, buffers made once per camera):
+O(H W log H). A footprint's minimum is then four look-ups (O(1)), exact for |a − b| ≤ 1 and
+otherwise a covering window that never reads larger than the true minimum. :meth:`DepthGate.check`
+is O(k S) with S = horizon/dt samples. Two paths give bit-identical tables, statuses and verdicts:
+the compiled one (``compiled=True``, default: :mod:`e2eplan.model._gate_kernels`, one numba call
+each for the tables and for the check, buffers grown on demand) and the numpy one (the reference,
+about a hundred array calls, no loop over candidates); with ``memory`` > 1 the older frames
+re-check the samples still unknown in numpy on both. Figures: benchmarks/bench_gate.py.
+:func:`footprint_min_reference` is the direct exact minimum (a loop over samples).
 """
 
 from __future__ import annotations
@@ -56,8 +57,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from e2eplan.frames import quaternion_to_rotation, yaw_rotation
-from e2eplan.render.camera import R_BODY_OPTICAL, Camera, check_pose
+from e2eplan.model.gate_samples import (  # noqa: F401 (re-exported: the gate's API)
+    MAX_SAMPLES, _positions, optical_from_planning, optical_from_world, sample_positions, sample_times)
+from e2eplan.render.camera import Camera
 from e2eplan.traj import poly
 
 FREE, UNKNOWN, BLOCKED, PARTIAL = 0, 1, 2, 3
@@ -65,9 +67,6 @@ FREE, UNKNOWN, BLOCKED, PARTIAL = 0, 1, 2, 3
 
 BAND = 1
 """Sparse-table levels (a, b) kept: |a − b| ≤ BAND (sphere footprints are near square)."""
-
-MAX_SAMPLES = 10_000_000
-"""Largest k·S a check may sample (refused above: a dt far too small for the durations)."""
 
 _EPS_PX = 1e-9
 """Pixels the footprint is widened by on each side against rounding."""
@@ -118,64 +117,6 @@ class GateResult:
     """(k,) bool: some verified sample was unknown (out of view or range) but beyond unknown_range."""
 
 
-def optical_from_world(position_world: np.ndarray, quaternion_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Camera pose (body position (3,), attitude (4,) x y z w) → (R (3, 3), t (3,)) with
-    p_optical = R @ p_world + t (camera at the body origin, DESIGN §2)."""
-    p, q = check_pose(position_world, quaternion_xyzw)
-    optical_in_world = quaternion_to_rotation(q) @ R_BODY_OPTICAL  # columns: optical axes in the world
-    R = optical_in_world.T
-    return R, -R @ p
-
-
-def optical_from_planning(capture_position_world: np.ndarray, capture_quaternion_xyzw: np.ndarray,
-                          frame_position_world: np.ndarray, frame_yaw: float) -> tuple[np.ndarray, np.ndarray]:
-    """(R, t) with p_optical = R @ p_plan + t: the planning frame (origin (3,), yaw) into the optical
-    frame of a camera at the capture pose (position (3,), attitude (4,) x y z w)."""
-    o, _ = check_pose(frame_position_world, np.array([0.0, 0.0, 0.0, 1.0]))
-    yaw = float(frame_yaw)
-    if not np.isfinite(yaw):
-        raise ValueError(f"frame_yaw must be finite, got {frame_yaw}")
-    R_w, t_w = optical_from_world(capture_position_world, capture_quaternion_xyzw)
-    return R_w @ yaw_rotation(yaw), R_w @ o + t_w
-
-
-def sample_times(durations: np.ndarray, t_from: float, dt: float, horizon: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """durations (k, N) → (times (k, S), start (k,), end (k,)): times min(start + j dt, end),
-    j = 0..S−1, so every row holds its grid and its end (repeated where shorter than the longest)."""
-    total = durations.sum(axis=1)
-    start = np.minimum(t_from, total)
-    end = total if horizon <= 0.0 else np.minimum(total, start + horizon)
-    n = np.ceil((end - start) / dt - 1e-9).astype(np.int64)  # grid steps to reach the end
-    S = int(max(n.max(initial=0), 0)) + 1
-    if durations.shape[0] * S > MAX_SAMPLES:
-        raise ValueError(f"gate dt = {dt} s asks for {durations.shape[0] * S} samples (limit {MAX_SAMPLES})")
-    times = np.minimum(start[:, None] + dt * np.arange(S)[None, :], end[:, None])
-    return times, start, end
-
-
-def sample_positions(coeffs: np.ndarray, durations: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """coeffs (k, N, 6, 3), durations (k, N), times (k, S) in [0, ΣT] → positions (k, S, 3)."""
-    return np.moveaxis(_positions(coeffs, durations, times), 0, -1)
-
-
-def _positions(coeffs: np.ndarray, durations: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """:func:`sample_positions` axis first, (3, k, S): every candidate at once, the power basis of
-    :func:`e2eplan.traj.poly.powers` against each sample's piece (no loop over candidates)."""
-    k, N = durations.shape
-    ends = np.cumsum(durations, axis=1)
-    piece = np.repeat(N * np.arange(k)[:, None], times.shape[1], axis=1)  # flat piece index: searchsorted
-    for j in range(N - 1):  # 'right' over the inner piece ends
-        piece += times >= ends[:, j : j + 1]
-    flat = piece.reshape(-1)
-    t_local = times.reshape(-1) - np.take((ends - durations).reshape(-1), flat)
-    basis = poly.powers(t_local).T  # (6, k S)
-    c = np.take(np.ascontiguousarray(coeffs.reshape(k * N, 3 * poly.NCOEF).T), flat, axis=1).reshape(poly.NCOEF, 3, -1)
-    p = c[0] * basis[0]
-    for n in range(1, poly.NCOEF):
-        p += c[n] * basis[n]
-    return p.reshape((3,) + times.shape)
-
-
 def footprints(camera: Camera, p_optical: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Points (..., 3) → (lo (..., 2), hi (..., 2), projectable (...,)): the inclusive pixel
     rectangle (u0, v0) … (u1, v1) (int, clipped to [−1, W] × [−1, H]: −1, W or H means it leaves
@@ -222,10 +163,14 @@ def footprint_min_reference(depth: np.ndarray, lo: np.ndarray, hi: np.ndarray) -
 class DepthGate:
     """The safety gate of one camera: :meth:`set_image` once per depth image, then :meth:`check`."""
 
-    def __init__(self, camera: Camera, settings: GateSettings = GateSettings()):
+    def __init__(self, camera: Camera, settings: GateSettings = GateSettings(), *, compiled: bool = True):
         settings.validate()
         camera.validate()
         self.camera, self.settings = camera, settings
+        self.compiled = bool(compiled)
+        """The compiled path (else the numpy reference; the same results bit for bit)."""
+        self._fast_gate = None
+        self._last: tuple[np.ndarray, ...] | None = None  # times (k, S), p (3, k, S), status (k, S) of the last check
         H, W = camera.height, camera.width
         A, B = H.bit_length() - 1, W.bit_length() - 1  # largest levels: 2^A ≤ H, 2^B ≤ W
         # A footprint h × w has levels a = floor(log2 h), b = floor(log2 w); outside the band the
@@ -266,6 +211,15 @@ class DepthGate:
         spare = next(b for b in self._buffers if all(b is not f[0] for f in older))
         self._frames = [(self._build(depth_m, spare), R, t)] + older
 
+    def _fast(self):
+        """The compiled path's kernels and buffers (numba loads on the first call)."""
+        if self._fast_gate is None:
+            from e2eplan.model._gate_kernels import FastGate
+
+            self._fast_gate = FastGate(self.camera, self.settings, (FREE, UNKNOWN, BLOCKED, PARTIAL), _EPS_PX, MAX_SAMPLES,
+                                       np.array(self._plan, dtype=np.int64).reshape(-1, 6), self._pair_by_extent, self._window)
+        return self._fast_gate
+
     def _build(self, depth_m: np.ndarray, T: np.ndarray) -> np.ndarray:
         """Fill the sparse table stack T (n, H, W) from one depth image; returns T."""
         d = np.asarray(depth_m)
@@ -273,6 +227,8 @@ class DepthGate:
             raise ValueError(f"gate depth must be {self.camera.shape} (H, W), got {d.shape}")
         if d.dtype.kind != "f":
             raise ValueError(f"gate depth must be float metres, got dtype {d.dtype}")
+        if self.compiled:
+            return self._fast().build(d, T)
         T[0] = self.camera.sanitize_depth(d)
         for i, src, along_rows, s, hv, wv in self._plan:
             if along_rows:
@@ -324,15 +280,26 @@ class DepthGate:
         """:meth:`sample_status` on points axis first (3, ...)."""
         if not self._frames:
             raise ValueError("gate has no depth image: call set_image first")
-        status = self._status(self._frames[0][0], p, reference)
+        if self.compiled and not reference:
+            status = self._fast().status_of(p.reshape(3, -1), self._frames[0][0]).reshape(p.shape[1:])
+        else:
+            status = self._status(self._frames[0][0], p, reference)
+        self._resolve_older(status, p, reference)
+        return status
+
+    def _resolve_older(self, status: np.ndarray, p: np.ndarray, reference: bool) -> bool:
+        """Older frames turn samples UNKNOWN or PARTIAL in the newest (status (...,), points (3, ...)
+        its optical frame) FREE, in place, in numpy on both paths → whether any frame was asked."""
         R0, t0 = self._frames[0][1:]
+        asked = False
         for tables, R, t in self._frames[1:]:
             ask = (status == UNKNOWN) | (status == PARTIAL)
             if not ask.any():
                 break
+            asked = True
             p_old = (R @ R0.T) @ (p[:, ask] - t0[:, None]) + t[:, None]  # newest optical → world → that frame's
             status[ask] = np.where(self._status(tables, p_old, reference) == FREE, FREE, status[ask])
-        return status
+        return asked
 
     def _status(self, tables: np.ndarray, p: np.ndarray, reference: bool) -> np.ndarray:
         """The module rule in one frame: points (3, ...) in its optical frame → (...,) int8."""
@@ -356,16 +323,35 @@ class DepthGate:
 
     # ------------------------------------------------------------------ trajectories
 
+    def last_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(times (k, S) local s, positions (k, S, 3) in the newest optical frame, status (k, S)
+        int8 after older frames) of the last :meth:`check` (copies)."""
+        if self._last is None:
+            raise ValueError("gate has checked nothing yet")
+        times, p, status = self._last
+        return times.copy(), np.moveaxis(p, 0, -1).copy(), status.copy()
+
     def check(self, coeffs: np.ndarray, durations: np.ndarray, R: np.ndarray, t: np.ndarray,
               t_from: float = 0.0, *, reference: bool = False) -> GateResult:
         """Check k trajectories (coeffs (k, N, 6, 3), durations (k, N) in a frame F, with
         p_optical = R (3, 3) @ p_F + t (3,)) from local time t_from against the current image."""
-        c = np.asarray(coeffs, dtype=np.float64)
-        T = np.asarray(durations, dtype=np.float64)
-        R = np.asarray(R, dtype=np.float64)
-        t = np.asarray(t, dtype=np.float64).reshape(-1)
+        c = np.ascontiguousarray(coeffs, dtype=np.float64)
+        T = np.ascontiguousarray(durations, dtype=np.float64)
+        R = np.ascontiguousarray(R, dtype=np.float64)
+        t = np.ascontiguousarray(t, dtype=np.float64).reshape(-1)
         if c.ndim != 4 or c.shape[2:] != (poly.NCOEF, 3) or T.shape != c.shape[:2] or c.shape[1] < 1:
             raise ValueError(f"gate needs coeffs (k, N, 6, 3) and durations (k, N), got {c.shape} and {T.shape}")
+        if self.compiled and not reference and self._frames and R.shape == (3, 3) and t.shape == (3,):
+            fast = self._fast()
+            code, S, safe, safe_until, unknown = fast.check(c, T, R, t, float(t_from), self._frames[0][0])
+            if code == 0:  # else refused (the numpy path below raises the same error) or over MAX_PIECES
+                k, S = T.shape[0], int(S)
+                times, status = fast.times[: k * S].reshape(k, S), fast.status[: k * S].reshape(k, S)
+                p = fast.p[:, : k * S].reshape(3, k, S)
+                if len(self._frames) > 1 and self._resolve_older(status, p, False):
+                    safe, safe_until, unknown = fast.verdict(k, S)
+                self._last = (times, p, status)
+                return GateResult(safe=safe, safe_until=safe_until, unknown=unknown)
         if not (np.isfinite(c).all() and np.isfinite(T).all() and (T > 0).all()):
             raise ValueError("gate coeffs must be finite and durations finite and > 0")
         if R.shape != (3, 3) or t.shape != (3,) or not (np.isfinite(R).all() and np.isfinite(t).all()):
@@ -377,6 +363,7 @@ class DepthGate:
         p = np.einsum("ij,j...->i...", R, _positions(c, T, times))  # (3, k, S) optical
         p += t[:, None, None]
         status = self._status_all(p, reference)
+        self._last = (times, p, status)
         return verdict(status, np.sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]), times, start, end, s)
 
 
