@@ -12,6 +12,8 @@ length D has optimal duration (3600 D²/ρ)^(1/6): with ρ = 10 an 8 m horizon t
 ≈ 95."""
 
 
+# Five float fields with their docstrings (model/gate.py's GateSettings has the same shape): fields, not
+# shared logic, so `duplicates` pairs them and they stay.
 @dataclass(frozen=True)
 class Limits:
     """Dynamic limits of the vehicle (defaults of DESIGN §2)."""
