@@ -156,13 +156,14 @@ def _run(params: Params, v: dict) -> Path:
                 workers=v["workers"], scheduler=v["scheduler"], quiet=v["quiet"])
 
 
+MODEL = Input("--model", "e2eplan/model", "The model to fly (schema e2eplan/model; a joint model for aggregate.planner 'learned').",
+              "model.h5")
+"""The model the round flies."""
+
 STAGE = Stage(
     name="aggregate",
     help="One DAgger round: fly the learned model on the train worlds, label each replanning state by the expert, render it.",
-    inputs=(WORLDS,
-            Input("--model", "e2eplan/model", "The model to fly (schema e2eplan/model; a joint model for aggregate.planner 'learned').",
-                  "model.h5"),
-            PRIMITIVES),
+    inputs=(WORLDS, MODEL, PRIMITIVES),
     output=Output(DATASET_SCHEMA.name, "dataset-agg-1.h5", "Output dataset of the round (schema e2eplan/dataset, all train)."),
     sections=("common", "record_experts", "render_dataset", "sim", "bench", "aggregate"),
     main=main,
