@@ -1,4 +1,112 @@
+"""Fixtures the whole suite shares, built once per session and only when a test asks for them.
+
+- ``tiny_art``: the tiny preset (2 expert episodes per world, k = 3) through gen-worlds,
+  record-experts, build-primitives and render-dataset, in this process, and two seeded untrained
+  models on its library (model-imitation.h5, model.h5 joint) as ``e2eplan train`` writes them:
+  the fault, model-file and CLI tests.
+- ``rendered_data``: ``tests.support.render_synthetic.tiny_rendered_data`` (3 worlds of 30 m, one
+  per split, straight experts, k = 3, rendered): the train, bench and aggregate tests take a copy.
+
+Both folders are shared: a test never writes into them. A test that changes a file copies it
+first (``copy_inputs``); the folders are read-only (no new files) and their files are hashed at the
+end of the session, so a test that changed one fails there, by name.
+"""
+
+from __future__ import annotations
+
+import hashlib
 import os
+import shutil
+import stat
+from pathlib import Path
+
+import pytest
 
 os.environ.setdefault("DVC_NO_ANALYTICS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+def pytest_collection_modifyitems(config, items):
+    """Leave the ``bench`` tests out unless ``-m`` names them (``-m bench``), so that the suite
+    (``pytest``) and its fast lane (``pytest -m 'not slow'``) both skip them."""
+    if "bench" in (config.option.markexpr or ""):
+        return
+    bench = [item for item in items if item.get_closest_marker("bench")]
+    if bench:
+        config.hook.pytest_deselected(items=bench)
+        items[:] = [item for item in items if not item.get_closest_marker("bench")]
+
+
+def _digests(d: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(d.iterdir()) if p.is_file()}
+
+
+def _share(d: Path):
+    """Make ``d`` read-only (no file added or removed) and return a check that its files are unchanged."""
+    before = _digests(d)
+    d.chmod(stat.S_IRUSR | stat.S_IXUSR | stat.S_IRGRP | stat.S_IXGRP)
+
+    def check():
+        d.chmod(stat.S_IRWXU)  # pytest removes old temporary folders
+        changed = sorted(n for n, h in _digests(d).items() if before.get(n) != h)
+        assert not changed, f"a test changed the shared fixture files {changed} in {d}: copy them first"
+
+    return check
+
+
+def copy_inputs(src: Path, dst: Path, names=None) -> Path:
+    """Copy the files ``names`` (all files if None) of a shared fixture folder into ``dst``."""
+    dst.mkdir(parents=True, exist_ok=True)
+    for p in sorted(src.iterdir()):
+        if p.is_file() and (names is None or p.name in names):
+            shutil.copy(p, dst / p.name)
+    return dst
+
+
+@pytest.fixture(scope="session")
+def tiny_art(tmp_path_factory):
+    """Folder with the tiny preset's worlds.h5, experts.h5, primitives.h5, dataset.h5 and two seeded
+    untrained models (``tests.support.tiny_art``). Shared: copy before changing anything."""
+    from tests.support.tiny_art import make_tiny_art
+
+    d = make_tiny_art(tmp_path_factory.mktemp("tiny_art"))
+    check = _share(d)
+    yield d
+    check()
+
+
+@pytest.fixture(scope="session")
+def rendered_data_dir(tmp_path_factory):
+    """The shared folder of ``tiny_rendered_data`` (worlds, experts, primitives, dataset)."""
+    from tests.support.render_synthetic import tiny_rendered_data
+
+    d = tmp_path_factory.mktemp("rendered_data")
+    tiny_rendered_data(d)
+    check = _share(d)
+    yield d
+    check()
+
+
+@pytest.fixture(scope="session")
+def rendered_data(rendered_data_dir, tmp_path_factory):
+    """A function making a private copy of ``rendered_data_dir`` in a new folder named ``name``:
+    the dict of ``tiny_rendered_data`` (name → path, and ``dir``)."""
+
+    def copy(name: str) -> dict:
+        d = copy_inputs(rendered_data_dir, tmp_path_factory.mktemp(name))
+        return {"dir": d, **{n: d / f"{n}.h5" for n in ("worlds", "experts", "primitives", "dataset")}}
+
+    return copy
+
+
+@pytest.fixture(scope="session")
+def tiny_stage_inputs(tiny_art, tmp_path_factory):
+    """A writable folder for the CLI's bad-input table: copies of ``tiny_art``'s worlds.h5,
+    experts.h5 and primitives.h5, and other.h5 (the same worlds' experts with record_experts.seed=1)."""
+    from e2eplan.config import load_params
+    from e2eplan.expert import stage as experts
+    from tests.support.tiny_art import SMALL
+
+    d = copy_inputs(tiny_art, tmp_path_factory.mktemp("stage_inputs"), ("worlds.h5", "experts.h5", "primitives.h5"))
+    experts.main(load_params(preset="tiny", overrides=[*SMALL, "record_experts.seed=1"]), d / "worlds.h5", d / "other.h5",
+                 quiet=True)
+    return d

@@ -8,6 +8,8 @@ import sys
 import h5py
 import pytest
 
+from tests.support.pictures import dark, ink, read_png
+
 CLI = [sys.executable, "-m", "e2eplan.cli"]
 
 
@@ -33,7 +35,8 @@ def test_gen_worlds_then_inspect_json(worlds, tmp_path):
     assert info["valid"] is True and info["problems"] == []
     assert info["summary"]["worlds"] == 3
     assert info["config"]["gen_worlds"]["count"] == 3
-    assert (tmp_path / "w.png").read_bytes()[:4] == b"\x89PNG"
+    img = read_png(tmp_path / "w.png")  # the first world from above: its obstacles dark grey on white
+    assert img.shape[:2] == (660, 660) and dark(img, (0.15, 0.95, 0.1, 0.88)) > 0.008 and ink(img, (0.97, 1, 0, 1)) == 0
 
 
 def test_params_lists_documented_keys():
@@ -87,21 +90,6 @@ def test_debug_shows_traceback(tmp_path):
     assert "Traceback" in proc.stderr
 
 
-@pytest.fixture(scope="module")
-def tiny_artifacts(tmp_path_factory):
-    d = tmp_path_factory.mktemp("stages")
-    small = ["--preset", "tiny", "--set", "record_experts.episodes_per_world=2", "-q"]
-    for args in (
-        ["gen-worlds", "--out", "worlds.h5"],
-        ["record-experts", "--worlds", "worlds.h5", "--out", "experts.h5"],
-        ["record-experts", "--worlds", "worlds.h5", "--out", "other.h5", "--set", "record_experts.seed=1"],
-        ["build-primitives", "--experts", "experts.h5", "--out", "primitives.h5", "--set", "build_primitives.k=3"],
-    ):
-        proc = run(*args, *small, cwd=d)
-        assert proc.returncode == 0, proc.stderr
-    return d
-
-
 STAGE_BAD = [
     ("worlds of the wrong schema", ["record-experts", "--worlds", "primitives.h5", "--out", "x.h5"], 1, "wrong schema: expected e2eplan/worlds"),
     ("missing worlds", ["record-experts", "--worlds", "nope.h5", "--out", "x.h5"], 1, "no such file"),
@@ -113,8 +101,8 @@ STAGE_BAD = [
 
 
 @pytest.mark.parametrize("name, args, code, needle", STAGE_BAD, ids=[b[0] for b in STAGE_BAD])
-def test_stage_bad_input(name, args, code, needle, tiny_artifacts):
-    d = tiny_artifacts
+def test_stage_bad_input(name, args, code, needle, tiny_stage_inputs):
+    d = tiny_stage_inputs
     (d / "cut.h5").write_bytes((d / "experts.h5").read_bytes()[:4000])
     proc = run(*args, "--preset", "tiny", "-q", cwd=d)
     assert proc.returncode == code, (proc.returncode, proc.stderr)

@@ -17,17 +17,16 @@ import numpy as np
 import pytest
 
 from e2eplan.artifacts import _hashes, remove_stale_temporaries
-from e2eplan.config import load_params
 from e2eplan.errors import ArtifactError
 from e2eplan.expert.io import read_experts
 from e2eplan.primitives.io import read_primitives
 from e2eplan.render.dataset_io import read_dataset
 from e2eplan.world.io import read_worlds
+from tests.support.tiny_art import SMALL
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "DVC_NO_ANALYTICS": "1", "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)}
 CLI = [sys.executable, "-m", "e2eplan.cli"]
-SMALL = ["record_experts.episodes_per_world=2", "build_primitives.k=3"]
 
 
 def cli(*args, cwd, timeout=300):
@@ -53,20 +52,10 @@ def main_in(monkeypatch, capsys):
 
 
 @pytest.fixture(scope="module")
-def art(tmp_path_factory):
-    """Tiny worlds, experts, primitives and dataset files, made in-process."""
-    from e2eplan.expert import stage as experts_stage
-    from e2eplan.primitives import stage as primitives_stage
-    from e2eplan.render import stage as render_stage
-    from e2eplan.world import stage as worlds_stage
-
-    d = tmp_path_factory.mktemp("faults")
-    p = load_params(preset="tiny", overrides=SMALL)
-    worlds_stage.main(p, d / "worlds.h5", quiet=True)
-    experts_stage.main(p, d / "worlds.h5", d / "experts.h5", quiet=True)
-    primitives_stage.main(p, d / "experts.h5", d / "primitives.h5", quiet=True)
-    render_stage.main(p, d / "worlds.h5", d / "experts.h5", d / "primitives.h5", d / "dataset.h5", quiet=True)
-    return d
+def art(tiny_art):
+    """The suite's tiny worlds, experts, primitives and dataset files (tests/conftest.py
+    ``tiny_art``): shared, copy before changing."""
+    return tiny_art
 
 
 def _copy(art, name, tmp_path):

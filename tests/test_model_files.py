@@ -10,49 +10,25 @@ import hashlib
 import json
 import shutil
 import time
-from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
 
 from e2eplan.artifacts import _hashes, describe_file, input_record
-from e2eplan.config import load_params, stage_config
+from e2eplan.config import load_params
 from e2eplan.errors import ArtifactError, ConfigError
+from tests.support.tiny_art import SMALL
 
-SMALL = ["record_experts.episodes_per_world=2", "build_primitives.k=3"]
 WEIGHT = "weights/encoder.depth.fc.weight"
 """The largest weight of the tiny network (the one tampered with)."""
 
 
 @pytest.fixture(scope="module")
-def art(tmp_path_factory):
-    """Tiny worlds, experts, primitives and dataset files, and two seeded untrained models
-    (model-imitation.h5, model.h5 joint) written as ``e2eplan train`` writes them."""
-    import torch
-
-    from e2eplan.expert import stage as experts
-    from e2eplan.model.io import write_model
-    from e2eplan.model.network import PlannerNet
-    from e2eplan.primitives import stage as primitives
-    from e2eplan.primitives.io import read_primitives
-    from e2eplan.render import stage as render
-    from e2eplan.train.stage import build_architecture
-    from e2eplan.world import stage as worlds
-
-    d = tmp_path_factory.mktemp("models")
-    p = load_params(preset="tiny", overrides=SMALL)
-    worlds.main(p, d / "worlds.h5", quiet=True)
-    experts.main(p, d / "worlds.h5", d / "experts.h5", quiet=True)
-    primitives.main(p, d / "experts.h5", d / "primitives.h5", quiet=True)
-    render.main(p, d / "worlds.h5", d / "experts.h5", d / "primitives.h5", d / "dataset.h5", quiet=True)
-    lib = read_primitives(d / "primitives.h5")
-    for mode, seed, name in (("imitation", 0, "model-imitation.h5"), ("joint", 1, "model.h5")):
-        torch.manual_seed(seed)
-        net = PlannerNet(build_architecture(p, lib.k, lib.n_points), lib.primitives)
-        write_model(d / name, net, mode=mode, history=[], best_epoch=0, final={},
-                    config={**stage_config(p, "common", "train"), "mode": mode}, inputs={"primitives": d / "primitives.h5"})
-    return d
+def art(tiny_art):
+    """The suite's tiny worlds, experts, primitives and dataset files and two seeded untrained models
+    (model-imitation.h5, model.h5 joint; tests/conftest.py ``tiny_art``): shared, copy before changing."""
+    return tiny_art
 
 
 def _copy(art, tmp_path, *names):

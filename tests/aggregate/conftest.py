@@ -6,12 +6,12 @@ from __future__ import annotations
 import pytest
 
 from tests.aggregate.agg_cases import agg_params, write_model
-from tests.support.render_synthetic import tiny_rendered_data
 
 
 @pytest.fixture(scope="session")
-def agg_data(tmp_path_factory):
-    d = tiny_rendered_data(tmp_path_factory.mktemp("agg_data"))
+def agg_data(rendered_data):
+    """A copy of the suite's ``rendered_data_dir`` and model.h5 (a seeded untrained joint model)."""
+    d = rendered_data("agg_data")
     p = agg_params()
     model = write_model(p, d["primitives"], d["worlds"], d["dir"] / "model.h5", "joint", seed=1)
     return {**d, "model": model}

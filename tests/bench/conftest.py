@@ -7,15 +7,14 @@ import pytest
 
 from tests.bench.bench_cases import bench_params
 from tests.support.models import write_untrained_model
-from tests.support.render_synthetic import tiny_rendered_data
 
 
 @pytest.fixture(scope="session")
-def bench_data(tmp_path_factory):
+def bench_data(rendered_data):
     """worlds.h5 (3 worlds of 30 m, one per split), experts, primitives (k = 3), dataset.h5, and
     model-imitation.h5 / model.h5 (seeded untrained networks: the bench tests check the benchmark's
-    bookkeeping, not the models; tests/train trains them)."""
-    data = tiny_rendered_data(tmp_path_factory.mktemp("bench_data"))
+    bookkeeping, not the models; tests/train trains them). A copy of the suite's ``rendered_data_dir``."""
+    data = rendered_data("bench_data")
     d, primitives = data["dir"], data["primitives"]
     p = bench_params()
     baseline = write_untrained_model(p, primitives, d / "model-imitation.h5", "imitation", seed=0)

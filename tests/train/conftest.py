@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-from tests.support.render_synthetic import tiny_rendered_data, train_params
+from tests.support.render_synthetic import train_params
 
 
 @pytest.fixture(scope="session")
-def tiny_data(tmp_path_factory):
+def tiny_data(rendered_data):
     """worlds.h5 (3 worlds of 30 m, one per split), experts.h5 (8 straight rows per world),
-    primitives.h5 (k = 3), dataset.h5 (rendered)."""
-    return tiny_rendered_data(tmp_path_factory.mktemp("train_data"))
+    primitives.h5 (k = 3), dataset.h5 (rendered): a copy of the suite's ``rendered_data_dir``."""
+    return rendered_data("train_data")
 
 
 @pytest.fixture(scope="session")
