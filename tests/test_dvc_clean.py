@@ -39,6 +39,7 @@ def _source_deps() -> list[str]:
     return sorted(deps)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("dvc") is None, reason="dvc not installed")
 def test_caches_in_the_source_tree_do_not_change_dvc_status(tmp_path):
     deps = _source_deps()

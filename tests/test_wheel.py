@@ -17,6 +17,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 
+@pytest.mark.slow
 def test_wheel_ships_the_presets_and_runs_a_tiny_stage(tmp_path):
     src = tmp_path / "src"
     src.mkdir()

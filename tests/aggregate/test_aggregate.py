@@ -166,6 +166,7 @@ def test_cli_refuses_a_test_world_in_one_line(agg_data, tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_train_takes_the_round_beside_the_first_dataset(agg_round, agg_data, tmp_path):
     from e2eplan.train.stage import main as train
 

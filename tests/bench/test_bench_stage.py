@@ -182,6 +182,7 @@ def test_report_and_plots(bench_run):
         assert img.shape[0] > 200 and img.shape[1] > 300 and img[..., :3].std() > 0.01  # drawn, not blank
 
 
+@pytest.mark.slow
 def test_same_rollouts_for_any_worker_count(bench_data, bench_run):
     """The session's benchmark ran with one worker; its main learned and classical episodes flown
     again by two worker processes are identical (latencies aside)."""

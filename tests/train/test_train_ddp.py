@@ -14,6 +14,7 @@ from e2eplan.train.io import read_model_file
 from tests.support.render_synthetic import train_params
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("torchrun") is None, reason="torchrun not installed")
 def test_two_processes_match_one(tmp_path, tiny_data):
     params = tmp_path / "params.yaml"
