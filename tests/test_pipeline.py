@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.support.pictures import colour, dark, read_png
+
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "DVC_NO_ANALYTICS": "1", "MPLBACKEND": "Agg"}
 
@@ -24,6 +26,7 @@ def inspect(path, cwd):
     return json.loads(cli("inspect", str(path), "--json", cwd=cwd).stdout)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("dvc") is None, reason="dvc not installed")
 def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
     shutil.copy(ROOT / "dvc.yaml", tmp_path / "dvc.yaml")
@@ -70,8 +73,15 @@ def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
     assert (tmp_path / "train_imitation" / "plots" / "metrics" / "val" / "top1.tsv").read_text().startswith("step\ttop1\n")
     cli("inspect", "experts.h5", "--png", "experts.png", cwd=tmp_path)
     cli("inspect", "model.h5", "--png", "model.png", cwd=tmp_path)
-    for png in ("primitives.png", "dataset.png", "experts.png", "model.png"):
-        assert (tmp_path / png).read_bytes()[:4] == b"\x89PNG"
+    pictures = {name: read_png(tmp_path / f"{name}.png") for name in ("primitives", "dataset", "experts", "model")}
+    p = pictures["primitives"]  # from above, from the side: the primitives' curves; a colour bar
+    assert p.shape[:2] == (550, 1210) and colour(p, (0.13, 0.40, 0.13, 0.9)) > 0.002 and colour(p, (0.46, 0.74, 0.13, 0.9)) > 0.002
+    d = pictures["dataset"]  # samples: depth images above, their worlds from above (obstacles, field of view) below
+    assert colour(d, (0.04, 0.22, 0.13, 0.38)) > 0.9 and dark(d, (0.04, 0.22, 0.48, 0.93)) > 0.005
+    e = pictures["experts"]  # one world from above: obstacles and the coloured expert trajectories
+    assert dark(e, (0.15, 0.93, 0.12, 0.9)) > 0.005 and colour(e, (0.15, 0.93, 0.12, 0.9)) > 0.003
+    m = pictures["model"]  # the training history, three panels: their curves (one epoch: markers) in the middle
+    assert m.shape[1] > 3 * m.shape[0] and all(colour(m, (c - 0.02, c + 0.02, 0.08, 0.85)) > 0 for c in (0.19, 0.52, 0.835))
     assert json.loads((tmp_path / "train_joint" / "metrics.json").read_text())["val"]["samples"] > 0
     assert "Running stage" not in dvc("repro", "train_joint")  # nothing changed: nothing reruns
     (tmp_path / "params.yaml").write_text(params.replace("  k: 8\n", "  k: 6\n"))

@@ -14,6 +14,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+from tests.support.pictures import colour, ink, read_png
+
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
 
@@ -52,6 +56,7 @@ def test_readme_markers_are_named_and_few():
     assert sum(1 for b in blocks if b[1] in RUN_LANGUAGES and b[3] is None) >= 3
 
 
+@pytest.mark.slow
 def test_every_readme_block_runs(tmp_path):
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
@@ -81,5 +86,9 @@ def test_every_readme_block_runs(tmp_path):
         ran += 1
     assert ran >= 3
     # what the Quick start promises: its files under tiny/, none in the working directory itself
-    assert (work / "tiny" / "dataset.sample5.png").read_bytes()[:4] == b"\x89PNG"
+    img = read_png(work / "tiny" / "dataset.sample5.png")  # depth image | top view | side view
+    assert img.shape[0] > 300 and img.shape[1] > 2.5 * img.shape[0]
+    assert colour(img, (0.01, 0.33, 0.2, 0.8)) > 0.9  # the colour-mapped depth image fills its panel
+    for view in ((0.45, 0.68, 0.15, 0.85), (0.75, 0.95, 0.15, 0.85)):  # top and side: cubes and points, on white
+        assert colour(img, view) > 0.005 and ink(img, view) < 0.5
     assert not list(work.glob("*.h5"))

@@ -18,6 +18,7 @@ from e2eplan.primitives.config import BuildPrimitivesConfig
 from e2eplan.primitives.io import read_primitives
 from e2eplan.primitives.plot import save_library_png
 from tests.primitives.prim_synthetic import make_table, save_table
+from tests.support.pictures import colour, ink, read_png
 
 
 def params(k: int = 8, **kw) -> Params:
@@ -158,5 +159,9 @@ def test_config_ranges_are_checked():
 def test_library_png(built, tmp_path):
     png = tmp_path / "library.png"
     save_library_png(built, png)
-    data = png.read_bytes()
-    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
+    img = read_png(png)
+    assert img.shape[:2] == (550, 1210)  # 11 x 5 in at 110 dpi: the view from above and from the side
+    for view in ((0.13, 0.40, 0.13, 0.90), (0.46, 0.74, 0.13, 0.90)):
+        assert colour(img, view) > 0.002  # the primitives' curves, coloured by their train counts
+    assert colour(img, (0.785, 0.80, 0.25, 0.78)) > 0.5  # the colour bar
+    assert ink(img, (0.0, 0.08, 0.9, 1.0)) == 0.0  # a white margin

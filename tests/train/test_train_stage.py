@@ -16,6 +16,7 @@ from e2eplan.train.checkpoint import load_network
 from e2eplan.train.config import Mode
 from e2eplan.train.loop import DistContext, Objective, Trainer
 from e2eplan.train.stage import build_architecture
+from tests.support.pictures import colour, read_png
 from tests.support.render_synthetic import train_params
 
 
@@ -146,7 +147,10 @@ def test_inspect_shows_the_history_and_draws_it(tmp_path, capsys, imitation_mode
     info = json.loads(out)
     assert info["valid"] and info["schema"] == "e2eplan/model"
     assert [h["epoch"] for h in info["summary"]["history"]] == [0, 1]
-    assert (tmp_path / "history.png").read_bytes()[:4] == b"\x89PNG"
+    img = read_png(tmp_path / "history.png")  # loss | val top-k and safety | val energy and centre error
+    assert img.shape[0] > 300 and img.shape[1] > 3 * img.shape[0]
+    for centre in (0.19, 0.52, 0.835):  # each panel's curves cross its middle (its legend sits at a side)
+        assert colour(img, (centre - 0.02, centre + 0.02, 0.08, 0.85)) > 0
 
 
 def test_candidate_safety_trains_the_corridors_the_planner_will_optimise(tiny_data):
