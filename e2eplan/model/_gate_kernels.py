@@ -11,7 +11,10 @@ sample only), and a NaN cast to int64 is INT64_MIN (x86, what numpy's cast gives
 Self-contained on purpose: the kernels import nothing of the package and take every constant
 (camera, settings, status codes) as an argument, so numba's on-disk cache (``cache=True``, keyed
 on this file) is never stale. Imported lazily by the gate: numba loads, and the kernels compile
-or load from the cache, on the first compiled call, never at import.
+or load from the cache, on the first compiled call, never at import. Two numba lessons kept here:
+the per-sample helpers take scalars only (an array argument, even of an inlined helper, costs
+reference counting per sample: 2.4x slower), and no kernel recurses (a recursive one crashed
+when loaded from the cache).
 
 One call each: :func:`build_tables` (sanitise the depth image and fill the stack of sparse
 min-tables), :func:`check_kernel` (validate, sample times, positions in the optical frame,
@@ -88,11 +91,10 @@ def _pixel(e, size, offset):
 
 
 @njit(cache=True, nogil=True)
-def _edges(c, zs, a, r, f, size, off_lo, off_hi):
-    """The footprint's first and last pixel along one image axis (c: x or y) → (lo, hi) int64."""
+def _edges(c, zs, a, r, scale, size, off_lo, off_hi):
+    """The footprint's first and last pixel along one image axis (c: x or y, scale = f / a) → (lo, hi) int64."""
     half = math.sqrt(c * c + a) * r
     mid = c * zs
-    scale = f / a
     return _pixel((mid - half) * scale, size, off_lo), _pixel((mid + half) * scale, size, off_hi)
 
 
@@ -116,20 +118,25 @@ def _rule(x, y, z, dmin, projectable, u0, u1, v0, v1, r, far, fx, fy, cx, cy, W,
 
 
 @njit(cache=True, nogil=True)
-def status_kernel(p, n, tables, pair_by_extent, window, prm, iprm, out):
-    """Points p (3, ≥ n) (optical frame of the tables' image) → out[:n] int8 status codes."""
+def status_kernel(p, n, tables, pair_by_extent, window, prm, iprm, out, idx=None):
+    """Points p (3, ≥ n) (optical frame of the tables' image) → out[:n] int8 status codes; with
+    idx (≥ n,) int64 the points p[:, idx[:n]] → out[idx[:n]] (None: numba compiles that away)."""
     r, near, far, fx, fy, cx, cy = prm[RADIUS], prm[NEAR], prm[FAR], prm[FX], prm[FY], prm[CX], prm[CY]
     u_lo, u_hi, v_lo, v_hi = prm[U_LO], prm[U_HI], prm[V_LO], prm[V_HI]
     W, H = iprm[WIDTH], iprm[HEIGHT]
     Wf, Hf = np.float64(W), np.float64(H)
+    square = fx == fy  # then fy / a is fx / a, bit for bit: one division
     free, unknown, blocked, partial = iprm[C_FREE], iprm[C_UNKNOWN], iprm[C_BLOCKED], iprm[C_PARTIAL]
-    for i in range(n):
+    for ii in range(n):
+        i = ii if idx is None else idx[ii]
         x, y, z = p[0, i], p[1, i], p[2, i]
         projectable = z - r >= near
         zs = z if projectable else 1.0 + r
         a = zs * zs - r * r
-        u0, u1 = _edges(x, zs, a, r, fx, Wf, u_lo, u_hi)
-        v0, v1 = _edges(y, zs, a, r, fy, Hf, v_lo, v_hi)
+        scale_u = fx / a
+        scale_v = scale_u if square else fy / a
+        u0, u1 = _edges(x, zs, a, r, scale_u, Wf, u_lo, u_hi)
+        v0, v1 = _edges(y, zs, a, r, scale_v, Hf, v_lo, v_hi)
         # the footprint's minimum: four look-ups in the table of its clipped extent
         a0, a1, b0, b1 = max(u0, 0), min(u1, W - 1), max(v0, 0), min(v1, H - 1)
         w, h = a1 - a0 + 1, b1 - b0 + 1
@@ -211,12 +218,14 @@ def verdict_kernel(status, p, times, start, end, k, S, prm, iprm, safe, safe_unt
 
 @njit(cache=True, nogil=True)
 def check_kernel(c, T, R, t, t_from, tables, pair_by_extent, window, prm, iprm, start, end, ends,
-                 times, p, status, safe, safe_until, unknown):
+                 times, p, status, fresh, safe, safe_until, unknown):
     """k trajectories (coeffs c (k, N, 6, 3), durations T (k, N), frame F with p_optical = R p_F
     + t) from t_from → (code, S samples per row): code 0 with the verdict in safe, safe_until, unknown (k,), the
     samples in times (k S,), p (3, k S) optical and status (k S,) (newest frame); a negative code
     (module constants) when the input is refused or the buffers (start, end (k,), ends (N,),
-    times, status (cap,), p (3, cap)) are too small for k S; nothing is written then."""
+    times, status, fresh (cap,), p (3, cap)) are too small for k S. A sample at the same time as
+    the one before it (a shorter row's end, repeated up to S) is that sample again: copied, not
+    recomputed (about half the samples of a planner's batch); fresh lists the others."""
     k, N = T.shape
     for i in range(k):
         for n in range(N):
@@ -252,9 +261,10 @@ def check_kernel(c, T, R, t, t_from, tables, pair_by_extent, window, prm, iprm, 
     if k * (steps + 1.0) > prm[MAX_SAMPLES]:
         return TOO_MANY, steps + 1.0
     S = np.int64(steps) + 1
-    if times.shape[0] < k * S or p.shape[1] < k * S:
+    if times.shape[0] < k * S or p.shape[1] < k * S or fresh.shape[0] < k * S:
         return NEED_ROOM, np.float64(S)
     single = k * S == 1
+    n_fresh = 0
     for i in range(k):
         acc = 0.0
         for n in range(N):  # np.cumsum
@@ -264,6 +274,11 @@ def check_kernel(c, T, R, t, t_from, tables, pair_by_extent, window, prm, iprm, 
             q = i * S + j
             tm = min(start[i] + dt * j, end[i])
             times[q] = tm
+            if j > 0 and tm == times[q - 1]:  # the same time as before (a row's end, repeated): the same sample
+                p[0, q], p[1, q], p[2, q] = p[0, q - 1], p[1, q - 1], p[2, q - 1]
+                continue
+            fresh[n_fresh] = q
+            n_fresh += 1
             piece = 0
             for n in range(N - 1):
                 if tm >= ends[n]:
@@ -285,7 +300,10 @@ def check_kernel(c, T, R, t, t_from, tables, pair_by_extent, window, prm, iprm, 
                 y = R[1, 0] * px + R[1, 1] * py + R[1, 2] * pz + t[1]
                 z = R[2, 0] * px + R[2, 1] * py + R[2, 2] * pz + t[2]
             p[0, q], p[1, q], p[2, q] = x, y, z
-    status_kernel(p, k * S, tables, pair_by_extent, window, prm, iprm, status)
+    status_kernel(p, n_fresh, tables, pair_by_extent, window, prm, iprm, status, fresh)
+    for q in range(1, k * S):
+        if q % S != 0 and times[q] == times[q - 1]:
+            status[q] = status[q - 1]
     verdict_kernel(status, p, times, start, end, k, S, prm, iprm, safe, safe_until, unknown)
     return 0, np.float64(S)
 
@@ -312,7 +330,7 @@ class FastGate:
         self.iprm[[WIDTH, HEIGHT, C_FREE, C_UNKNOWN, C_BLOCKED, C_PARTIAL, PARTIAL_VIEW]] = (
             cam.width, cam.height, *codes, bool(s.partial_view))
         self.plan, self.pair_by_extent, self.window = plan, pair_by_extent, window
-        self.start = self.end = self.ends = self.times = self.p = self.status = np.empty(0)
+        self.start = self.end = self.ends = self.times = self.p = self.status = self.fresh = np.empty(0)
         self._grow(16, 16, 1024)
 
     def _grow(self, k: int, N: int, n: int) -> None:
@@ -322,6 +340,7 @@ class FastGate:
             self.ends = np.empty(N)
         if self.times.shape[0] < n:
             self.times, self.p, self.status = np.empty(n), np.empty((3, n)), np.empty(n, dtype=np.int8)
+            self.fresh = np.empty(n, dtype=np.int64)
 
     def build(self, depth: np.ndarray, T: np.ndarray) -> np.ndarray:
         """Sanitise depth (H, W) float into T[0] and fill the tables T (n, H, W) float32; returns T."""
@@ -335,7 +354,8 @@ class FastGate:
         safe, safe_until, unknown = np.empty(k, dtype=np.bool_), np.empty(k), np.empty(k, dtype=np.bool_)
         while True:
             code, n = check_kernel(c, T, R, t, t_from, tables, self.pair_by_extent, self.window, self.prm, self.iprm,
-                                   self.start, self.end, self.ends, self.times, self.p, self.status, safe, safe_until, unknown)
+                                   self.start, self.end, self.ends, self.times, self.p, self.status, self.fresh,
+                                   safe, safe_until, unknown)
             if code != NEED_ROOM:
                 return code, n, safe, safe_until, unknown
             self._grow(max(k, 2 * self.start.shape[0]), max(N, 2 * self.ends.shape[0]), max(k * int(n), 2 * self.times.shape[0]))
