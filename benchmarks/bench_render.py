@@ -81,8 +81,8 @@ def main() -> None:
     print(f"agreement over {diff.size} px: median {med * 1e3:.3f} mm, p90 {p90 * 1e3:.2f} mm, p99 {p99 * 1e3:.1f} mm, "
           f"> 5 cm: {np.mean(diff > 0.05) * 100:.3f} % (silhouette edges), max {diff.max():.2f} m")
 
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests" / "render"))
-    from render_synthetic import make_primitives, save_experts, straight_experts
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the repository root, for the tests' helpers
+    from tests.support.render_synthetic import make_primitives, save_experts, straight_experts
 
     import h5py
 

@@ -18,7 +18,7 @@ with M the diagonal active mask, and (dx, dη)/dφ = −K⁻¹ ∂r/∂φ. As in
 the returned x has the value x* and this derivative: x* − (s − stopgrad(s)), s = stopgrad(K)⁻¹ r.
 
 The two derivatives agree when the penalties are stiff and the active set does not change
-under the perturbation. They differ (measured in tests/layer/test_kkt.py) where the penalty is
+under the perturbation. They differ (measured in tests/opt/test_kkt.py) where the penalty is
 soft: a penalised point is pushed back only in proportion to the penalty's curvature, so it
 "gives" when a cube face moves, while a hard face carries the point with it exactly.
 """
