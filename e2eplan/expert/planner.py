@@ -60,8 +60,9 @@ PHASES = ("grid", "search", "corridor", "optimisation", "verification")
 
 
 @dataclass(frozen=True)
-class PlannerSettings:
-    """What a step needs beyond the stage's own config: the ``common`` values."""
+class ExpertPlannerSettings:
+    """What a step of the expert's planner (and the classical planner, the same on a map) needs beyond
+    the stage's own config: the ``common`` values."""
 
     pieces: int
     """MINCO pieces N."""
@@ -146,7 +147,7 @@ class CorridorProblem:
         return self.corridor.half[self.box_index]
 
 
-def corridor_problem(world: World | None, grid: OccupancyGrid, cfg: RecordExpertsConfig, settings: PlannerSettings,
+def corridor_problem(world: World | None, grid: OccupancyGrid, cfg: RecordExpertsConfig, settings: ExpertPlannerSettings,
                      p_start: np.ndarray, local_goal: np.ndarray,
                      timings: dict[str, float] | None = None) -> CorridorProblem | str:
     """Goal pushing, search, shortening and corridor from ``p_start`` (3,) to ``local_goal`` (3,)
@@ -193,7 +194,7 @@ def corridor_problem(world: World | None, grid: OccupancyGrid, cfg: RecordExpert
     return CorridorProblem(goal=goal, path=found.path, vertices=vertices, corridor=corridor, box_index=index)
 
 
-def plan_step(world: World, grid: OccupancyGrid, cfg: RecordExpertsConfig, settings: PlannerSettings,
+def plan_step(world: World, grid: OccupancyGrid, cfg: RecordExpertsConfig, settings: ExpertPlannerSettings,
               head: np.ndarray, local_goal: np.ndarray, timings: dict[str, float] | None = None) -> StepOutcome:
     """One replanning step from ``head`` (3, 3) rows p, v, a towards ``local_goal`` (3,) (world)."""
     from e2eplan.opt import plan_in_cubes
@@ -260,7 +261,7 @@ def episode_seed(seed: int, world_index: int, episode_index: int) -> np.random.S
     return np.random.SeedSequence([int(seed), int(world_index), int(episode_index)])
 
 
-def record_expert_episode(world: World, grid: OccupancyGrid, cfg: RecordExpertsConfig, settings: PlannerSettings,
+def record_expert_episode(world: World, grid: OccupancyGrid, cfg: RecordExpertsConfig, settings: ExpertPlannerSettings,
                 world_index: int, episode_index: int, timings: dict[str, float] | None = None) -> EpisodeResult:
     """Fly one receding-horizon episode (see the module docstring); deterministic in its seed."""
     rng = np.random.default_rng(episode_seed(cfg.seed, world_index, episode_index))

@@ -22,7 +22,7 @@ from e2eplan.expert.config import RecordExpertsConfig
 from e2eplan.expert.grid import build_grid
 from e2eplan.expert.io import EXPERTS_SCHEMA, SPLIT_CODES, ExpertTable, write_experts
 from e2eplan.expert.perturb import PERTURBED_STEP, perturb_episode
-from e2eplan.expert.planner import PlannerSettings, record_expert_episode
+from e2eplan.expert.planner import ExpertPlannerSettings, record_expert_episode
 from e2eplan.geometry import World
 from e2eplan.parallel import episode_runs, run_shards
 from e2eplan.registry import Input, Output, Picture, Stage, recorded_input
@@ -38,7 +38,7 @@ class Shard:
     """A run of episodes of one world (everything a worker needs; picklable)."""
 
     cfg: RecordExpertsConfig
-    settings: PlannerSettings
+    settings: ExpertPlannerSettings
     world_index: int
     split: int
     columns: np.ndarray
@@ -63,10 +63,10 @@ class ShardResult:
     """The perturbed starts' share of the counts: attempted, recorded, failures (reason → count)."""
 
 
-def settings_of(params: Params) -> PlannerSettings:
+def settings_of(params: Params) -> ExpertPlannerSettings:
     """The ``common`` values the expert needs."""
     c = params.common
-    return PlannerSettings(pieces=c.pieces, lam=c.lam, limits=c.limits, rho=c.rho,
+    return ExpertPlannerSettings(pieces=c.pieces, lam=c.lam, limits=c.limits, rho=c.rho,
                            drone_radius=c.drone_radius, horizon=c.horizon)
 
 

@@ -63,7 +63,7 @@ import numpy as np
 from e2eplan.episodes import edge_endpoints
 from e2eplan.expert.config import RecordExpertsConfig
 from e2eplan.expert.grid import free_threshold
-from e2eplan.expert.planner import PlannerSettings
+from e2eplan.expert.planner import ExpertPlannerSettings
 from e2eplan.frames import flatness_quaternion, heading_of, yaw_quaternion
 from e2eplan.geometry import World
 from e2eplan.render.camera import Camera, augment_depth
@@ -89,7 +89,7 @@ class FlySettings:
     """The ``sim`` section."""
     camera: Camera
     """``common.camera``."""
-    planner: PlannerSettings
+    planner: ExpertPlannerSettings
     """The ``common`` values (limits, ρ, N, λ, drone radius, horizon)."""
     endpoints: RecordExpertsConfig
     """``record_experts``: where episodes start and end (edge_offset, start_height) and the grid's

@@ -27,7 +27,7 @@ import time
 import numpy as np
 
 from e2eplan.expert.config import RecordExpertsConfig
-from e2eplan.expert.planner import PlannerSettings, corridor_problem
+from e2eplan.expert.planner import ExpertPlannerSettings, corridor_problem
 from e2eplan.expert.verify import dense_samples, limit_violation
 from e2eplan.render.camera import Camera
 from e2eplan.sim.config import ClassicalConfig
@@ -51,7 +51,7 @@ class ClassicalPlanner(LoopPlannerBase):
     name = "classical"
     parts = PARTS
 
-    def __init__(self, settings: PlannerSettings, expert: RecordExpertsConfig, config: ClassicalConfig,
+    def __init__(self, settings: ExpertPlannerSettings, expert: RecordExpertsConfig, config: ClassicalConfig,
                  camera: Camera) -> None:
         self.settings = settings
         self.expert = expert
