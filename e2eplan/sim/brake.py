@@ -147,7 +147,8 @@ def brake_along(traj: Trajectory, t: float, t_safe: float, brake_acc: float, acc
     D_nat = 0.5 * v0 * max(1.5 * v0 / brake_acc, T_MIN)
     D = min(D_nat, D_safe)
     a_cap = max(acc_max, float(np.linalg.norm(a)))
-    choice = _choose_duration(v0, a_t, D, acc_max) if v0 > 1e-9 else (T_MIN, stop_profile(0.0, 0.0, 0.0, T_MIN))
+    # the stop profile may start at the reference's acceleration even where it exceeds acc_max (its cap is a_cap, as the check's below)
+    choice = _choose_duration(v0, a_t, D, a_cap) if v0 > 1e-9 else (T_MIN, stop_profile(0.0, 0.0, 0.0, T_MIN))
     if choice is not None:
         T, c = choice
         tau = np.linspace(0.0, T, 65)

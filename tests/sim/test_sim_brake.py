@@ -125,6 +125,15 @@ def test_brakes_along_random_curves(seed, speed, bend, s_from, s_len):
     _check_path_brake(tr, t, t_safe)
 
 
+def test_a_reference_accelerating_above_acc_max_still_brakes_along_its_path():
+    # hypothesis found it: at 6.7 m/s with 8.6 m/s² along the path (|a| 8.9 > ACC_MAX), no stop profile
+    # capped at ACC_MAX exists, so the brake went straight although 8.5 m of verified path were left
+    tr = curve(6.0, 0.0, 174)
+    t = tr.t0 + 0.6875 * (tr.t_end - tr.t0)
+    assert np.linalg.norm(tr.at(t, 2)) > ACC_MAX
+    assert _check_path_brake(tr, t, tr.t_end).kind == "path"
+
+
 def test_stop_profile_meets_its_boundary_conditions():
     c = stop_profile(7.0, -1.5, 9.0, 2.3)
     T = 2.3
