@@ -32,6 +32,7 @@ from e2eplan.render.dataset_io import (
 from e2eplan.render.preview import preview_rows, save_depth_preview
 from e2eplan.render.stage import augment_depth, main, plan_tasks
 from e2eplan.world.io import read_worlds
+from tests.support.pictures import colour, dark, read_png
 from tests.support.render_synthetic import (
     make_primitives,
     make_worlds,
@@ -226,6 +227,10 @@ def test_preview_png(pipeline, dataset, tmp_path):
     png = save_depth_preview(dataset, None, tmp_path / "preview.png", n=3)
     img = mpimg.imread(png)
     assert img.ndim == 3 and img.shape[1] > img.shape[0] > 200
+    img = read_png(png)  # three samples: depth images above, their worlds from above below
+    for x0 in (0.05, 0.36, 0.68):
+        assert colour(img, (x0, x0 + 0.2, 0.13, 0.38)) > 0.9  # the colour-mapped depth image fills its panel
+        assert dark(img, (x0, x0 + 0.2, 0.48, 0.93)) > 0.005  # the world's obstacles, dark grey
     assert preview_rows(12, 4).tolist() == [0, 4, 7, 11] and preview_rows(2, 4).tolist() == [0, 1]
     with pytest.raises(ArtifactError, match="wrong schema"):
         save_depth_preview(dataset, pipeline["experts"], tmp_path / "bad.png")
