@@ -22,14 +22,14 @@ import pytest
 PACKAGE = Path(__file__).resolve().parent.parent / "e2eplan"
 
 LAYERS: list[tuple[str, ...]] = [
-    # the version and the leaves everything may use: error types, the config field helper
-    ("e2eplan", "e2eplan.errors", "e2eplan.fields"),
+    # the version and the leaves everything may use: error types, the config field helper, the array namespace Ops
+    ("e2eplan", "e2eplan.errors", "e2eplan.fields", "e2eplan.ops"),
     # generic machinery: HDF5 artifacts (hashes, schemas, output paths, reading and writing), the generic
     # config loader, workers, file locks, signals that stop a stage, the stage registry (it knows no stage;
     # the CLI collects them), what the tools print
     ("e2eplan.hashing", "e2eplan.schemas", "e2eplan.outputs", "e2eplan.artifacts", "e2eplan.configlib", "e2eplan.parallel",
      "e2eplan.lock", "e2eplan.signals", "e2eplan.registry", "e2eplan.show"),
-    # the maths core: trajectories (MINCO, flatness) and exact geometry need nothing of the package
+    # the maths core: trajectories (MINCO, time map, flatness) and exact geometry, neither needs the other
     ("e2eplan.traj", "e2eplan.geometry"),
     # built on traj: planning frames and heading rules, the episode endpoint rule, the optimisation layer
     ("e2eplan.frames", "e2eplan.episodes", "e2eplan.opt"),
@@ -261,3 +261,13 @@ def test_dependencies_point_down(graph):
     gone = sorted(set(ALLOWED) - {(e.src, e.dst) for e in upward})
     assert not gone, "allow-listed edges that no longer exist (remove them from ALLOWED): " + ", ".join(
         f"{a} -> {b}" for a, b in gone)
+
+
+def test_the_maths_core_needs_nothing_of_the_package(graph):
+    """STYLE.md: traj needs nothing of the package, and neither traj nor geometry needs the other
+    (both may use the leaves: the version, the error types, the array namespace Ops)."""
+    leaves = set(LAYERS[0])
+    core = ("e2eplan.traj", "e2eplan.geometry")
+    pkg = lambda m: next((c for c in core if m == c or m.startswith(c + ".")), None)  # noqa: E731
+    bad = [e for e in graph if pkg(e.src) and e.dst not in leaves and pkg(e.dst) != pkg(e.src)]
+    assert not bad, "the maths core imports from the package:\n" + "\n".join(f"  {e}" for e in bad)

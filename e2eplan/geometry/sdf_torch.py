@@ -29,7 +29,7 @@ def safe_sqrt(x: torch.Tensor) -> torch.Tensor:
 
 TORCH_OPS = dataclasses.replace(torch_ops(), sqrt=safe_sqrt,
                                 relu=lambda x: torch.clamp(x, min=0.0))
-"""The torch :class:`~e2eplan.geometry.formulas.Ops` of the distances: a safe square root and a
+"""The torch :class:`~e2eplan.ops.Ops` of the distances: a safe square root and a
 relu by ``clamp`` (its gradient at 0 is 1, torch.relu's is 0: kept as the losses were trained)."""
 
 

@@ -6,7 +6,7 @@ k and k+1 must lie in either of their cubes (the union; the penalty asks more, s
 the start is outside it); the limits are the true ones (no limit_margin) with exact norms.
 
 One vectorised body, :func:`dense_terms` (numpy or torch through an
-:class:`~e2eplan.geometry.formulas.Ops`, batched; the objective's
+:class:`~e2eplan.ops.Ops`, batched; the objective's
 :func:`e2eplan.opt.objective.dense_terms_batch` calls it for the numpy reference and the torch
 check of the layer, :func:`e2eplan.opt.objective_torch.dense_violation`), and its jitable twin
 :func:`dense_violation` for the kernels, held equal by a test.

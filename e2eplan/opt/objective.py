@@ -32,7 +32,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from e2eplan.geometry.formulas import NUMPY_OPS, Ops, ops_of, torch_ops
+from e2eplan.ops import NUMPY_OPS, Ops, ops_of, torch_ops
 from e2eplan.opt import penalties
 from e2eplan.opt.config import DEFAULT_RHO, Limits, SolverOptions
 from e2eplan.opt.errors import PlanInputError
@@ -44,7 +44,7 @@ from e2eplan.traj import minco, poly, timemap
 
 @dataclass(frozen=True)
 class Backend:
-    """An array library for the objective: its :class:`~e2eplan.geometry.formulas.Ops` and the
+    """An array library for the objective: its :class:`~e2eplan.ops.Ops` and the
     batched MINCO functions ``coefficients(head, tail (B, 3, 3), q (B, N−1, 3), T (B, N)) →
     (B, N, 6, 3)``, ``energy(coeffs, T) → (B,)``, ``sample_pieces(coeffs, T, fractions (S,),
     deriv) → (B, N, S, 3)`` and ``fractions(first, count, like) → (count − first + 1,)``

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import torch
 
-from e2eplan.geometry.formulas import Ops, torch_ops
+from e2eplan.ops import Ops, torch_ops
 from e2eplan.opt.config import Limits
 from e2eplan.opt.objective import (constraint_points_batch as constraint_points,  # noqa: F401
                                    cost_terms_batch as cost_terms, cost_x, dense_terms_batch,
@@ -23,7 +23,7 @@ __all__ = ["constraint_points", "cost_terms", "cost_x", "dense_violation", "dura
 
 
 def ops() -> Ops:
-    """The torch :class:`~e2eplan.geometry.formulas.Ops` (:func:`~e2eplan.geometry.formulas.torch_ops`)."""
+    """The torch :class:`~e2eplan.ops.Ops` (:func:`~e2eplan.ops.torch_ops`)."""
     return torch_ops()
 
 

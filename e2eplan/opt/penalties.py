@@ -13,7 +13,7 @@ position, velocity or acceleration:
 term is :func:`cube_penalty` at the samples between two constraint points, each against the
 cube of the nearer point (:func:`between_owner`).
 
-The vectorised bodies take the package's :class:`~e2eplan.geometry.formulas.Ops` namespace: the
+The vectorised bodies take the package's :class:`~e2eplan.ops.Ops` namespace: the
 one objective (:mod:`e2eplan.opt.objective`, numpy or torch) calls them; the numba kernels use the
 scalar twins (``*_s``, jitable), which the tests hold equal to the vectorised bodies and to
 finite differences.
@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from e2eplan.geometry.formulas import Ops
+from e2eplan.ops import Ops
 from e2eplan.opt.config import penalty_limits
 from e2eplan.opt.constants import NORM_EPS
 from e2eplan.traj._jit import jitable

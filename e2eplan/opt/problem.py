@@ -215,9 +215,9 @@ def warm_start(head, tail, centers, pieces: int, options: SolverOptions, ops=Non
     """(B, 3, 3), (B, 3, 3), (B, M, 3) → (q0 (B, N−1, 3), T0 (B, N)): waypoints at the centres
     of the last cube of each piece; T_i = length of the polyline head → centres → tail over
     piece i, divided by init_speed (at least init_duration_min, that where not finite).
-    numpy, or torch with ``ops`` = :func:`~e2eplan.geometry.formulas.torch_ops` (on the
+    numpy, or torch with ``ops`` = :func:`~e2eplan.ops.torch_ops` (on the
     inputs' device); the kernels' twin is :func:`e2eplan.opt.kernels.warm_start_x`."""
-    from e2eplan.geometry.formulas import NUMPY_OPS
+    from e2eplan.ops import NUMPY_OPS
 
     ops = NUMPY_OPS if ops is None else ops
     B, M, _ = centers.shape

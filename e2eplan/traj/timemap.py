@@ -3,7 +3,7 @@
 τ > 0: T = (τ/2 + 1)τ + 1;  τ ≤ 0: T = 1/((τ/2 − 1)τ + 1). Both branches are finite for every
 real τ (the second denominator is ≥ 1/2), so array libraries may evaluate both and select
 (safe under autograd). One body per map for numpy and torch alike (the array's
-:class:`~e2eplan.geometry.formulas.Ops`: a torch tensor in, a differentiable torch tensor out,
+:class:`~e2eplan.ops.Ops`: a torch tensor in, a differentiable torch tensor out,
 on its device and dtype; anything else is taken as a float64 numpy array); the scalar twins
 below serve the numba kernels and are tested equal.
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from e2eplan.geometry.formulas import NUMPY_OPS, ops_of
+from e2eplan.ops import NUMPY_OPS, ops_of
 from e2eplan.traj._jit import jitable
 
 

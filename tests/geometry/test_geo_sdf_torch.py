@@ -114,12 +114,12 @@ def test_torch_gradient_equals_numpy_gradient(small_world):
 
 
 def test_one_ops_type_serves_numpy_torch_and_the_distances():
-    """geometry.formulas holds the package's one Ops: an array's library picks it (numpy for
+    """e2eplan.ops holds the package's one Ops: an array's library picks it (numpy for
     anything but a tensor), and the distances' torch Ops is that one with a square root that
     stays finite under autograd at 0 and a clamp relu (every other function shared)."""
     import dataclasses
 
-    from e2eplan.geometry.formulas import NUMPY_OPS, Ops, ops_of, torch_ops
+    from e2eplan.ops import NUMPY_OPS, Ops, ops_of, torch_ops
     from e2eplan.geometry.sdf_torch import TORCH_OPS
 
     assert ops_of(np.zeros(3)) is NUMPY_OPS and ops_of(0.5) is NUMPY_OPS

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from e2eplan.opt import Limits, kernels, objective_torch, penalties, planner
-from e2eplan.geometry.formulas import torch_ops
+from e2eplan.ops import torch_ops
 from e2eplan.traj import minco_torch
 from e2eplan.traj.flatness import GRAVITY
 from tests.opt.test_objective import OPTS, RHO, perturbed_problem, torch_args

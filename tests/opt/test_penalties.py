@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from e2eplan.opt import Limits, SolverOptions, objective, penalties, plan_in_cubes
-from e2eplan.geometry.formulas import NUMPY_OPS, torch_ops
+from e2eplan.ops import NUMPY_OPS, torch_ops
 from e2eplan.traj.flatness import GRAVITY
 from tests.opt.corridors import feasible_corridor
 
