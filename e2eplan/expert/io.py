@@ -47,6 +47,8 @@ DATASETS = {
 }
 
 
+# A record of named arrays with their shapes (expert/corridor.py's Corridor has the same shape): fields, not
+# shared logic, so `duplicates` pairs them and they stay.
 @dataclass
 class ExpertTable:
     """All rows of an experts file as numpy arrays (shapes as DESIGN §4; world frame)."""

@@ -72,6 +72,8 @@ _EPS_PX = 1e-9
 """Pixels the footprint is widened by on each side against rounding."""
 
 
+# Float fields with their docstrings (opt/config.py's Limits has the same shape): fields, not shared logic,
+# so `duplicates` pairs them and they stay.
 @dataclass(frozen=True)
 class GateSettings:
     """Settings of :class:`DepthGate`."""

@@ -47,8 +47,6 @@ CAMERA_ATTRS = ("width", "height", "hfov_deg", "near", "far", "fx", "fy", "cx", 
 ROOT_ATTRS = CAMERA_ATTRS + ("renderer", "pieces", "lam", "n_points", "horizon", "k", "samples", "attitude", "frame")
 """Root attributes every dataset carries (besides provenance)."""
 
-# A schema table, one row per dataset, like every artifact's (sim/io.py has the same shape): data, not
-# shared logic, so `duplicates` pairs them and they stay.
 DATASETS = {
     "depth": DatasetSpec("u", ("S", "H", "W")),
     "velocity": DatasetSpec("f", ("S", 3)),

@@ -106,6 +106,8 @@ def check_render_inputs(
 # --------------------------------------------------------------------------- rendering tasks
 
 
+# Fields with their docstrings (model/config.py's InputNorm has the same shape): fields, not shared logic,
+# so `duplicates` pairs them and they stay.
 @dataclass(frozen=True)
 class RenderTask:
     """The rows of one world for one worker: poses in, uint16 images out."""

@@ -37,14 +37,10 @@ from e2eplan.sim.config import LATENCIES
 from e2eplan.sim.rollout import ACTIONS, BRAKES, END_REASONS, Rollout
 
 DATASETS = {
+    # the K simulator steps, then one row per plan (P)
     "time": DatasetSpec("f", ("K",)),
-    "position": DatasetSpec("f", ("K", 3)),
-    "velocity": DatasetSpec("f", ("K", 3)),
-    "quaternion": DatasetSpec("f", ("K", 4)),
-    "plans/time": DatasetSpec("f", ("P",)),
-    "plans/latency_ms": DatasetSpec("f", ("P",)),
-    "plans/objective": DatasetSpec("f", ("P",)),
-    "plans/ok": DatasetSpec("b", ("P",)),
+    **{name: DatasetSpec("f", ("K", n)) for name, n in (("position", 3), ("velocity", 3), ("quaternion", 4))},
+    **{f"plans/{name}": DatasetSpec(kind, ("P",)) for name, kind in (("time", "f"), ("latency_ms", "f"), ("objective", "f"), ("ok", "b"))},
 }
 ROOT_ATTRS = ("world", "planner", "seed", "start", "goal", "reached", "collided", "flight_time", "min_clearance")
 """Root attributes DESIGN §12 requires."""
