@@ -271,3 +271,25 @@ def test_the_maths_core_needs_nothing_of_the_package(graph):
     pkg = lambda m: next((c for c in core if m == c or m.startswith(c + ".")), None)  # noqa: E731
     bad = [e for e in graph if pkg(e.src) and e.dst not in leaves and pkg(e.dst) != pkg(e.src)]
     assert not bad, "the maths core imports from the package:\n" + "\n".join(f"  {e}" for e in bad)
+
+
+def layer_picture() -> str:
+    """The layers bottom-up, each with its modules and how many imports it makes into each lower layer."""
+    graph = import_graph()
+    mods = modules()
+    lines = []
+    for i, layer in enumerate(LAYERS):
+        names = sorted(m for m in mods if layer_of(m) == i)
+        down: dict[int, int] = {}
+        for e in graph:
+            if layer_of(e.src) == i and layer_of(e.dst) < i:
+                down[layer_of(e.dst)] = down.get(layer_of(e.dst), 0) + 1
+        uses = ", ".join(f"L{j} ×{n}" for j, n in sorted(down.items())) or "nothing"
+        lines.append(f"L{i:<2} {' '.join(layer)}  ({len(names)} modules; imports {uses})")
+    up = [e for e in graph if layer_of(e.dst) > layer_of(e.src)]
+    lines.append(f"{len(graph)} imports, {len(cycles(graph))} cycles, {len(up)} upward")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":  # python -m tests.test_layers: the layer picture
+    print(layer_picture())
