@@ -6,10 +6,11 @@
   the fault, model-file and CLI tests.
 - ``rendered_data``: ``tests.support.render_synthetic.tiny_rendered_data`` (3 worlds of 30 m, one
   per split, straight experts, k = 3, rendered): the train, bench and aggregate tests take a copy.
+- ``tiny_stage_inputs``: a writable copy of ``tiny_art``'s inputs and other experts: test_cli's table.
 
 Both folders are shared: a test never writes into them. A test that changes a file copies it
-first (``copy_inputs``); the folders are read-only (no new files) and their files are hashed at the
-end of the session, so a test that changed one fails there, by name.
+first (``copy_inputs``); the folders are made read-only (root ignores that) and their files are
+hashed again at the end of the session: a file added, changed or removed fails there, by name.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import pytest
 os.environ.setdefault("DVC_NO_ANALYTICS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+
 def pytest_collection_modifyitems(config, items):
     """Leave the ``bench`` tests out unless ``-m`` names them (``-m bench``), so that the suite
     (``pytest``) and its fast lane (``pytest -m 'not slow'``) both skip them."""
@@ -37,18 +39,20 @@ def pytest_collection_modifyitems(config, items):
 
 
 def _digests(d: Path) -> dict[str, str]:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(d.iterdir()) if p.is_file()}
+    """Name → sha256 of every file in ``d`` (a folder: ``"folder"``)."""
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "folder" for p in sorted(d.iterdir())}
 
 
 def _share(d: Path):
-    """Make ``d`` read-only (no file added or removed) and return a check that its files are unchanged."""
+    """Make ``d`` read-only and return the end-of-session check: the same names, the same bytes."""
     before = _digests(d)
     d.chmod(stat.S_IRUSR | stat.S_IXUSR | stat.S_IRGRP | stat.S_IXGRP)
 
     def check():
         d.chmod(stat.S_IRWXU)  # pytest removes old temporary folders
-        changed = sorted(n for n, h in _digests(d).items() if before.get(n) != h)
-        assert not changed, f"a test changed the shared fixture files {changed} in {d}: copy them first"
+        after = _digests(d)
+        changed = sorted(n for n in before.keys() | after.keys() if before.get(n) != after.get(n))
+        assert not changed, f"a test added, changed or removed the shared fixture files {changed} in {d}: copy them first"
 
     return check
 
