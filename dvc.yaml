@@ -7,6 +7,9 @@ stages:
       - e2eplan/world
       - e2eplan/geometry/world.py
       - e2eplan/artifacts.py
+      - e2eplan/hashing.py
+      - e2eplan/schemas.py
+      - e2eplan/outputs.py
     params:
       - gen_worlds
     outs:
