@@ -107,6 +107,7 @@ def test_state_recorder_keeps_each_plan_calls_state_and_delegates():
     assert r.states == [] and calls.count("reset") == 2
 
 
+@pytest.mark.slow
 def test_the_same_file_for_any_worker_count(agg_round, agg_data, tmp_path):
     d = agg_data
     out = stage.main(agg_params(), d["worlds"], d["model"], d["primitives"], tmp_path / "agg-2.h5", workers=2, quiet=True)

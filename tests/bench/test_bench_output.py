@@ -179,6 +179,7 @@ def _cli_args(d, out, extra=()) -> list[str]:
 ENV = {**os.environ, "DVC_NO_ANALYTICS": "1", "OMP_NUM_THREADS": "1"}
 
 
+@pytest.mark.slow
 def test_sigterm_during_the_closed_loop_leaves_the_old_folder_intact(bench_data, bench_run, tmp_path):
     out = tmp_path / "bench"
     shutil.copytree(bench_run, out)
