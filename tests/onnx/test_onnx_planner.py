@@ -3,10 +3,12 @@ backend argument is checked (allowed values, the packages it needs)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from e2eplan.model.planner import BACKENDS, LearnedPlanner, resolve_backend
+from e2eplan.model.planner import BACKENDS, LearnedPlanner, inference_options, resolve_backend
 from tests.onnx.onnx_cases import ARCH, random_net, write_model_file
 
 
@@ -31,8 +33,11 @@ def _cases():
 @pytest.mark.parametrize("kwargs", [{"top_k": 3}, {"top_k": 2, "fallback_k": 3}, {"top_k": 1, "optimize": False}])
 def test_onnxruntime_plans_what_torch_plans(kwargs):
     net = random_net(3)
-    torch_p = LearnedPlanner(net, backend="torch", **kwargs)
-    ort_p = LearnedPlanner(net, backend="onnxruntime", **kwargs)
+    # the solver stops tighter than the planner's INFERENCE_TOL (3e-4), so that two runs from inputs
+    # 1e-6 apart end near the same point (at 3e-4 they end up to 0.14 m apart on this flat objective)
+    tight = dataclasses.replace(inference_options(), grad_tol=1e-5, rel_cost_tol=1e-5)
+    torch_p = LearnedPlanner(net, backend="torch", options=tight, **kwargs)
+    ort_p = LearnedPlanner(net, backend="onnxruntime", options=tight, **kwargs)
     assert (torch_p.backend, ort_p.backend) == ("torch", "onnxruntime")
     for depth, v, a, g in _cases():
         want = torch_p.plan(depth, np.array(v), np.array(a), np.array(g))
