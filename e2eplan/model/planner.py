@@ -184,17 +184,13 @@ class LearnedPlanner:
         with (its stored config); ``gate`` builds a :class:`~e2eplan.model.gate.DepthGate` for the
         model's camera and ``common.drone_radius``; ``backend`` as the constructor's.
         """
-        from e2eplan.artifacts import require_attr_match
-        from e2eplan.errors import ArtifactError
-        from e2eplan.primitives.io import read_primitives
+        from e2eplan.artifacts import require_same_library
         from e2eplan.model.io import load_trained
+        from e2eplan.primitives.io import read_primitives
 
         net, _, common = load_trained(model_h5)
         lib = read_primitives(primitives_h5)
-        require_attr_match(primitives_h5, "K against the model's", net.arch.k, lib.k)
-        require_attr_match(primitives_h5, "Nλ against the model's", net.arch.n_points, lib.n_points)
-        if not np.allclose(net.primitives.numpy(), lib.primitives, atol=1e-5):
-            raise ArtifactError(f"{primitives_h5}: not the primitive library the model {model_h5} was trained with")
+        require_same_library(model_h5, "the model", net.primitives.numpy(), primitives_h5, lib.primitives)
         return cls(net, top_k=top_k, optimize=optimize, pieces=common.pieces, lam=common.lam, limits=common.limits,
                    rho=common.rho, horizon=common.horizon, gate=make_gate(common) if gate else None, backend=backend)
 

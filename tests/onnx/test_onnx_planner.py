@@ -131,3 +131,20 @@ def test_the_onnxruntime_step_follows_changed_weights(change):
     assert got.candidates.tolist() == want.candidates.tolist()
     np.testing.assert_allclose(got.cube_center, want.cube_center, rtol=0, atol=1e-5)
     assert np.abs(got.cube_center - before.cube_center).max() > 1e-3 or got.candidates.tolist() != before.candidates.tolist()
+
+
+@pytest.mark.parametrize("change", ["values", "k", "points"])
+def test_from_files_refuses_another_library_by_name(tmp_path, monkeypatch, change):
+    from types import SimpleNamespace
+
+    import e2eplan.primitives.io as prim_io
+    from e2eplan.errors import ArtifactError
+
+    model, net = write_model_file(tmp_path / "model.h5")
+    prims = net.primitives.numpy().astype(np.float64)
+    prims = {"values": prims + 0.1, "k": prims[:-1], "points": prims[:, :-1]}[change]
+    lib = SimpleNamespace(k=prims.shape[0], n_points=prims.shape[1], primitives=prims)
+    monkeypatch.setattr(prim_io, "read_primitives", lambda path: lib)
+    want = {"values": "another primitive library than .*primitives.h5", "k": "K of the model", "points": "Nλ of the model"}[change]
+    with pytest.raises(ArtifactError, match=want):
+        LearnedPlanner.from_files(model, tmp_path / "primitives.h5", gate=False)
