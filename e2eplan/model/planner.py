@@ -145,7 +145,7 @@ class LearnedPlanner:
     def __init__(self, net: PlannerNet, *, top_k: int = 3, optimize: bool = True, pieces: int = 4, lam: int = 5,
                  limits: Limits | None = None, rho: float = DEFAULT_RHO, options: SolverOptions | None = None,
                  horizon: float = 8.0, gate=None, arrival: bool = True, fallback_k: int = 0, backend: str | None = None,
-                 screen_fallback: bool = True) -> None:
+                 screen_fallback: bool = False) -> None:
         if isinstance(top_k, bool) or not isinstance(top_k, numbers.Integral) or top_k < 1:
             raise ValueError(f"top_k must be an integer >= 1, got {top_k!r}")
         if isinstance(fallback_k, bool) or not isinstance(fallback_k, numbers.Integral) or fallback_k < 0:

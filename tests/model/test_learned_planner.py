@@ -238,17 +238,17 @@ def test_the_fallback_skips_the_corridors_the_image_blocks_and_keeps_the_ranking
     ranked = LearnedPlanner(make_net(), top_k=5).plan(depth, *state).candidates
     # fallback ranks 3, 4, 5 screened as rows 0, 1, 2: ranks 3 and 4 blocked, so rank 5 is solved next (as gate row 2)
     gate = FakeGate({2}, blocked_rows={0, 1})
-    out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate).plan(depth, *state)
+    out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate, screen_fallback=True).plan(depth, *state)
     assert gate.screened == [3]
     assert out.ok and out.primitive == int(ranked[4]) and out.candidates.tolist() == [*ranked[:2], ranked[4]]
     assert [c[0][0] for c in gate.calls] == [2, 1]
     # every fallback corridor blocked: nothing more is solved
     gate = FakeGate(set(), blocked_rows={0, 1, 2})
-    out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate).plan(depth, *state)
+    out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate, screen_fallback=True).plan(depth, *state)
     assert not out.ok and len(gate.calls) == 1 and out.candidates.tolist() == ranked[:2].tolist()
-    # screen_fallback=False solves them anyway
+    # the default (screen_fallback=False) solves them anyway
     gate = FakeGate({2}, blocked_rows={0, 1, 2})
-    out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate, screen_fallback=False).plan(depth, *state)
+    out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate).plan(depth, *state)
     assert out.ok and out.primitive == int(ranked[2]) and gate.screened == []
     with pytest.raises(ValueError, match="fallback_k"):
         LearnedPlanner(make_net(), fallback_k=-1)
