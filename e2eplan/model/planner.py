@@ -231,10 +231,10 @@ class LearnedPlanner:
         if self.optimize:
             first = min(self.top_k, len(prim))
             rest = (prim[first:], centers[first:], half[first:])
-            if rest[0].size and self.gate is not None and self.screen_fallback:  # drop the corridors the image blocks
-                rest = self._unblocked(rest, R, t_cam)
             prim, centers, half, tail = self._with_arrival(prim[:first], centers[:first], half[:first], state[2])
             sol, ms = self._solve_and_gate(head, tail, centers, half, R, t_cam)
+            if rest[0].size and self.gate is not None and self.screen_fallback and not (sol[4] & sol[6]).any():
+                rest = self._unblocked(rest, R, t_cam)  # the fallback is needed: drop the corridors the image blocks
             for lo in range(0, rest[0].size, self.top_k):  # nothing flies yet: the next top_k primitives, one batch each
                 if (sol[4] & sol[6]).any():
                     break

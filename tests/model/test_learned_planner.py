@@ -246,6 +246,10 @@ def test_the_fallback_skips_the_corridors_the_image_blocks_and_keeps_the_ranking
     gate = FakeGate(set(), blocked_rows={0, 1, 2})
     out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate, screen_fallback=True).plan(depth, *state)
     assert not out.ok and len(gate.calls) == 1 and out.candidates.tolist() == ranked[:2].tolist()
+    # a top-k corridor that flies: nothing screened, nothing more solved
+    gate = FakeGate({1}, blocked_rows={0})
+    out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate, screen_fallback=True).plan(depth, *state)
+    assert out.ok and gate.screened == [] and len(gate.calls) == 1
     # the default (screen_fallback=False) solves them anyway
     gate = FakeGate({2}, blocked_rows={0, 1, 2})
     out = LearnedPlanner(make_net(), top_k=2, fallback_k=3, gate=gate).plan(depth, *state)
