@@ -264,6 +264,20 @@ def _start_render(art, tmp_path):
     pytest.fail("render-dataset never started its two workers")
 
 
+def _communicate_or_explain(proc, children, timeout):
+    """stderr of ``proc`` once it and every holder of its pipes have ended; on a timeout, a failure
+    that says who is still alive and where each one waits (then everything is killed)."""
+    try:
+        return proc.communicate(timeout=timeout)[1]
+    except subprocess.TimeoutExpired:
+        alive = [p for p in (proc.pid, *children) if _alive(p)]
+        where = {p: Path(f"/proc/{p}/wchan").read_text() if Path(f"/proc/{p}/wchan").exists() else "?" for p in alive}
+        for p in alive:
+            os.kill(p, signal.SIGKILL)
+        proc.communicate()
+        pytest.fail(f"no exit within {timeout} s: stage {proc.pid} alive={proc.pid in alive}; alive (pid: wchan): {where}")
+
+
 def _assert_all_gone(pids, within=10.0):
     deadline = time.monotonic() + within
     while time.monotonic() < deadline and any(_alive(p) for p in pids):
@@ -280,7 +294,7 @@ def test_signal_stops_the_stage_and_its_workers(sig, code, word, art, tmp_path):
     proc, children = _start_render(art, tmp_path)
     assert len(children) >= 2
     proc.send_signal(sig)
-    _, err = proc.communicate(timeout=60)
+    err = _communicate_or_explain(proc, children, timeout=60)
     assert proc.returncode == code, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"e2eplan: {word}"), err
