@@ -29,13 +29,15 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 def pytest_collection_modifyitems(config, items):
     """Leave the ``bench`` tests out unless ``-m`` names them (``-m bench``), so that the suite
-    (``pytest``) and its fast lane (``pytest -m 'not slow'``) both skip them."""
-    if "bench" in (config.option.markexpr or ""):
-        return
-    bench = [item for item in items if item.get_closest_marker("bench")]
-    if bench:
-        config.hook.pytest_deselected(items=bench)
-        items[:] = [item for item in items if not item.get_closest_marker("bench")]
+    (``pytest``) and its fast lane (``pytest -m 'not slow'``) both skip them; the ``slow`` ones first."""
+    if "bench" not in (config.option.markexpr or ""):
+        bench = [item for item in items if item.get_closest_marker("bench")]
+        if bench:
+            config.hook.pytest_deselected(items=bench)
+            items[:] = [item for item in items if not item.get_closest_marker("bench")]
+    # the few long end-to-end runs first, so that pytest-xdist's workers start them at once and
+    # spend the rest of the run on the short tests (the order of the others is kept)
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
 def _digests(d: Path) -> dict[str, str]:
@@ -57,6 +59,30 @@ def _share(d: Path):
     return check
 
 
+def _built_once(tmp_path_factory, name: str, build) -> Path:
+    """The folder ``name`` made by ``build(folder)`` once per test run: in this process without
+    pytest-xdist; with it, by the first worker that asks, under a file lock in the run's shared
+    temporary folder, the other workers waiting and then reading the same files."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if worker is None:
+        d = tmp_path_factory.mktemp(name)
+        build(d)
+        return d
+    from filelock import FileLock
+
+    root = tmp_path_factory.getbasetemp().parent  # shared by the run's workers
+    d, done = root / name, root / f"{name}.done"
+    with FileLock(str(root / f"{name}.lock")):
+        if not done.exists():
+            if d.exists():  # a worker failed in the middle of building it
+                d.chmod(stat.S_IRWXU)
+                shutil.rmtree(d)
+            d.mkdir()
+            build(d)
+            done.touch()
+    return d
+
+
 def copy_inputs(src: Path, dst: Path, names=None) -> Path:
     """Copy the files ``names`` (all files if None) of a shared fixture folder into ``dst``."""
     dst.mkdir(parents=True, exist_ok=True)
@@ -72,7 +98,7 @@ def tiny_art(tmp_path_factory):
     untrained models (``tests.support.tiny_art``). Shared: copy before changing anything."""
     from tests.support.tiny_art import make_tiny_art
 
-    d = make_tiny_art(tmp_path_factory.mktemp("tiny_art"))
+    d = _built_once(tmp_path_factory, "tiny_art", make_tiny_art)
     check = _share(d)
     yield d
     check()
@@ -83,8 +109,7 @@ def rendered_data_dir(tmp_path_factory):
     """The shared folder of ``tiny_rendered_data`` (worlds, experts, primitives, dataset)."""
     from tests.support.render_synthetic import tiny_rendered_data
 
-    d = tmp_path_factory.mktemp("rendered_data")
-    tiny_rendered_data(d)
+    d = _built_once(tmp_path_factory, "rendered_data", tiny_rendered_data)
     check = _share(d)
     yield d
     check()
