@@ -239,9 +239,7 @@ class LearnedPlanner:
                 if (sol[4] & sol[6]).any():
                     break
                 p2, c2, h2 = (x[lo:lo + self.top_k] for x in rest)
-                tail2 = np.zeros((p2.size, 3, 3))
-                tail2[:, 0] = c2[:, -1]
-                sol2, ms2 = self._solve_and_gate(head, tail2, c2, h2, R, t_cam)
+                sol2, ms2 = self._solve_and_gate(head, rest_tails(c2), c2, h2, R, t_cam)
                 sol = tuple(np.concatenate([x, y]) for x, y in zip(sol, sol2))
                 prim, centers, half = np.concatenate([prim, p2]), np.concatenate([centers, c2]), np.concatenate([half, h2])
                 ms = [x + y for x, y in zip(ms, ms2)]
@@ -318,9 +316,8 @@ class LearnedPlanner:
         """The network's k corridors (tails None: their last centres) plus, when the goal is closer
         than the horizon, the arrival corridor: Nλ straight cubes of half side h_max from the origin
         to the goal, tail (goal, 0, 0). → primitives (k',), centres (k', Nλ, 3), half (k', Nλ), tails (k', 3, 3)."""
-        k, n = centers.shape[:2]
-        tail = np.zeros((k, 3, 3))
-        tail[:, 0] = centers[:, -1]
+        n = centers.shape[1]
+        tail = rest_tails(centers)
         dist = float(np.linalg.norm(goal))
         if not self.arrival or dist >= self.horizon * (1.0 - 1e-6):
             return prim, centers, half, tail
@@ -337,7 +334,7 @@ class LearnedPlanner:
         from e2eplan.opt import warm_start
         from e2eplan.traj import minco
 
-        tail = np.stack([centers[-1], np.zeros(3), np.zeros(3)])
+        tail = rest_tails(centers[None])[0]
         q0, T0 = warm_start(head[None], tail[None], centers[None], self.pieces, self.options)
         T, q = np.asarray(T0, dtype=np.float64).reshape(1, self.pieces), q0[0]
         try:
@@ -356,6 +353,14 @@ class LearnedPlanner:
         h = np.zeros(n) if half is None else np.nan_to_num(half[0])
         return PlanOutcome(coeffs=np.zeros((self.pieces, 6, 3)), durations=np.ones(self.pieces), cube_center=c, cube_half=h,
                            primitive=primitive, cost=float("inf"), energy=0.0, ok=False)
+
+
+def rest_tails(centers: np.ndarray) -> np.ndarray:
+    """Tail states of corridors that end at rest in their last cube: centres (k, Nλ, 3) → tails
+    (k, 3, 3), rows position (the last centre), velocity 0, acceleration 0."""
+    tail = np.zeros((centers.shape[0], 3, 3))
+    tail[:, 0] = centers[:, -1]
+    return tail
 
 
 def blind_radius(camera, radius: float) -> float:
