@@ -8,6 +8,8 @@ import h5py
 import numpy as np
 import pytest
 
+from tests.support.pictures import colour, read_png
+
 from e2eplan.artifacts import write_artifact
 from e2eplan.errors import ArtifactError
 from e2eplan.sim.io import read_rollout, write_rollout
@@ -125,9 +127,15 @@ def test_fly_and_inspect_commands(easy_worlds, tmp_path, capsys, monkeypatch):
     res = _cli(capsys, "fly", "--worlds", str(easy_worlds), "--world", "world_0000", "--seed", "2", "--out", str(out),
                "--png", str(png), "--set", "sim.time_limit=30", "--latency", "fixed", "--latency-ms", "60")
     assert res.returncode == 0, res.stderr
-    assert png.stat().st_size > 10_000
+    img = read_png(png)  # left: the top view with the flown path (colour-mapped speed); right: height, speed
+    assert img.shape[:2] == (682, 1210)
+    assert colour(img, (0.05, 0.60, 0.08, 0.92)) > 0.01  # the path and the colour bar over the world
+    assert colour(img, (0.72, 0.98, 0.09, 0.43)) > 0.003  # the height curve (blue)
+    assert colour(img, (0.72, 0.98, 0.55, 0.89)) > 0.003  # the speed curve (purple) and the replan lines
     res = _cli(capsys, "inspect", str(out), "--json", "--png", str(tmp_path / "again.png"))
     assert res.returncode == 0, res.stderr
+    again = read_png(tmp_path / "again.png")
+    assert again.shape == img.shape and np.abs(again - img).mean() < 0.01  # the same picture, drawn from the file
     info = json.loads(res.stdout)
     assert info["schema"] == "e2eplan/rollout" and info["valid"], info["problems"]
     s = info["summary"]
