@@ -36,7 +36,7 @@ _Exit, _Abort = (getattr(typer, name, None) or getattr(_cx, name) for name in ("
 from e2eplan import __version__
 from e2eplan.errors import ConfigError, E2eplanError
 from e2eplan.registry import Stage, collect, draw_picture, import_modules, inspect_picture, one_line
-from e2eplan.signals import Stopped, exit_process, stop_message, stop_on_signals
+from e2eplan.signals import Stopped, stop_message, stop_on_signals
 
 STAGE_MODULES = ("e2eplan.world.stage", "e2eplan.expert.stage", "e2eplan.primitives.stage", "e2eplan.render.stage",
                  "e2eplan.aggregate.stage", "e2eplan.sim.stage", "e2eplan.train.stage", "e2eplan.bench.stage")
@@ -291,7 +291,7 @@ def _dispatch(command, argv: list[str], debug: bool) -> int:
 
 
 def run() -> None:  # pragma: no cover - thin wrapper
-    exit_process(main())
+    sys.exit(main())
 
 
 if __name__ == "__main__":  # pragma: no cover

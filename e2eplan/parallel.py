@@ -9,8 +9,9 @@ Workers die with their parent: each one asks the kernel for SIGKILL when its par
 (Linux ``PR_SET_PDEATHSIG``) and also watches its parent's pid, so a parent killed with SIGKILL
 leaves no worker computing or blocked on a pipe. Workers ignore SIGINT (a Ctrl-C reaches the
 whole process group; the parent alone handles it); when the parent stops on an exception,
-SIGINT or SIGTERM, it cancels what is queued and terminates the running workers rather than
-waiting for them.
+SIGINT or SIGTERM, it drops what is queued and terminates the running workers rather than
+waiting for them. A worker's exception is raised in the parent (its traceback as a note); a
+worker that dies is one clear error.
 """
 
 from __future__ import annotations
@@ -23,7 +24,6 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
 
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -123,34 +123,105 @@ def _worker_init(parent_pid: int) -> None:
     threading.Thread(target=watch, name="e2eplan-parent-watch", daemon=True).start()
 
 
-def _terminate_workers(pool: ProcessPoolExecutor) -> None:
-    """Stop a pool now: cancel queued shards, terminate running workers, reap them."""
-    processes = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
-    for proc in processes:
-        if proc.is_alive():
+def _pool_worker(conn, parent_pid: int, fn: Callable) -> None:
+    """A worker's life: (index, shard) in, ("ok", result) or ("err", (exception, traceback)) out,
+    until ``None`` or the end of the pipe."""
+    import pickle
+    import traceback
+
+    _worker_init(parent_pid)
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:
+            return
+        if msg is None:
+            return
+        try:
+            reply = ("ok", fn(msg[1]))
+        except BaseException as exc:  # noqa: BLE001 - handed to the parent, which raises it
+            tb = traceback.format_exc()
+            try:
+                pickle.dumps(exc)
+            except Exception:  # noqa: BLE001 - an exception that does not pickle: its type and message
+                exc = RuntimeError(f"{type(exc).__name__}: {exc}")
+            reply = ("err", (exc, tb))
+        conn.send(reply)
+
+
+def _stop_workers(workers: list, *, now: bool) -> None:
+    """End the workers: asked to leave (``now`` False) or terminated (``now`` True: SIGTERM, then
+    SIGKILL after 2 s), reaped either way; the parent's pipe ends closed."""
+    for proc, conn in workers:
+        if not now and proc.is_alive():
+            try:
+                conn.send(None)
+            except OSError:
+                pass
+        elif proc.is_alive():
             proc.terminate()
-    deadline = time.monotonic() + 2.0
-    for proc in processes:
+    deadline = time.monotonic() + (10.0 if not now else 2.0)
+    for proc, _ in workers:
         proc.join(max(0.0, deadline - time.monotonic()))
         if proc.is_alive():
             proc.kill()
             proc.join(1.0)
+    for _, conn in workers:
+        conn.close()
 
 
 def _run_pool(fn: Callable, shards: Sequence, workers: int, done: Callable[[int, Any], None]) -> None:
-    from concurrent.futures import as_completed
+    """Shards over ``workers`` spawn processes, each fed one shard at a time through its own pipe,
+    each result handed to ``done`` as it arrives.
+
+    Not ``concurrent.futures.ProcessPoolExecutor``: SIGINT and SIGTERM raise in this thread wherever
+    it is and the running workers are then terminated, and that pool's manager thread, reading a
+    result that a terminated worker was half-way through writing, blocks forever on a pipe the
+    parent itself keeps open; the interpreter's exit joins that thread, so the process never ended
+    (seen: 2 of 55 signals timed at random). Here the parent owns every pipe end and thread-free
+    ``multiprocessing.connection.wait`` is all it blocks on: a worker that dies mid-message is an
+    end of its pipe (EOFError), and a stop closes everything."""
+    from multiprocessing.connection import wait
 
     ctx = mp.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),))
+    todo = list(enumerate(shards))[::-1]
+    pool: list = []
+    running: dict = {}  # parent's pipe end -> (process, shard index)
+
+    def feed(proc, conn) -> None:
+        if todo:
+            i, shard = todo.pop()
+            conn.send((i, shard))
+            running[conn] = (proc, i)
+
     try:
-        futures = {pool.submit(fn, shard): i for i, shard in enumerate(shards)}
-        for fut in as_completed(futures):
-            done(futures[fut], fut.result())
+        for w in range(workers):
+            here, there = ctx.Pipe(duplex=True)
+            proc = ctx.Process(target=_pool_worker, args=(there, os.getpid(), fn), name=f"e2eplan-worker-{w}")
+            proc.start()
+            there.close()
+            pool.append((proc, here))
+        for proc, conn in pool:
+            feed(proc, conn)
+        while running:
+            for conn in wait(list(running)):
+                proc, i = running.pop(conn)
+                try:
+                    kind, payload = conn.recv()
+                except EOFError:
+                    proc.join(1.0)
+                    raise E2eplanError(f"a worker process ended (exit code {proc.exitcode}) while it ran shard {i} of "
+                                       f"{len(shards)}") from None
+                if kind == "err":
+                    exc, tb = payload
+                    exc.add_note(f"raised in a worker process, shard {i}:\n{tb}")
+                    raise exc
+                done(i, payload)
+                feed(proc, conn)
     except BaseException:
-        _terminate_workers(pool)
+        _stop_workers(pool, now=True)
         raise
-    pool.shutdown(wait=True)
+    _stop_workers(pool, now=False)
 
 
 def _run_dask(fn: Callable, shards: Iterable, address: str, done: Callable[[int, Any], None]) -> None:

@@ -5,9 +5,7 @@ exits 128 + the signal (130, 143)."""
 from __future__ import annotations
 
 import contextlib
-import os
 import signal
-import sys
 from collections.abc import Iterator
 
 
@@ -46,18 +44,3 @@ def stop_on_signals() -> Iterator[None]:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 
-
-def exit_process(code: int) -> None:
-    """End the process with ``code``. After a stop by a signal (130, 143) the stage, its writers and
-    its pool have already unwound, so leave without the interpreter's exit hooks: concurrent.futures
-    joins a pool's manager thread there, and a signal that landed while the main thread held one of
-    that pool's locks would leave the join waiting forever. multiprocessing's own exit hook still runs
-    (its finalizers unlink the pool's named semaphores; its workers are already reaped)."""
-    if code in (128 + int(signal.SIGINT), 128 + int(signal.SIGTERM)):
-        import multiprocessing.util
-
-        multiprocessing.util._exit_function()  # what multiprocessing's own exit hook does: unlink the pool's semaphores
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    sys.exit(code)

@@ -311,3 +311,21 @@ def test_sigkill_leaves_no_orphan_and_the_next_run_removes_its_temporary(art, tm
     done = main_in("gen-worlds", "--preset", "tiny", "-q", "--out", "dataset.h5", cwd=tmp_path)  # ... the next writer does
     assert done.returncode == 0, done.stderr
     assert not list(tmp_path.glob(".dataset.h5.tmp-*"))
+
+
+def test_a_signal_while_the_command_line_imports_is_one_line():
+    # the console command's entry point: a SIGTERM that lands while e2eplan.cli is still importing
+    code = ("import os, signal, sys, time\n"
+            "from e2eplan import entry\n"
+            "class Interrupted:\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name == 'e2eplan.cli':\n"
+            "            os.kill(os.getpid(), signal.SIGTERM)\n"
+            "            time.sleep(5)\n"
+            "sys.meta_path.insert(0, Interrupted())\n"
+            "sys.argv = ['e2eplan', '--version']\n"
+            "entry.main()\n")
+    proc = subprocess.run([sys.executable, "-c", code], env=ENV, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 143, proc.stderr
+    assert proc.stderr.strip().splitlines() == ["e2eplan: terminated; no artifact was written under the final name"], proc.stderr
+    assert proc.stdout == ""

@@ -52,8 +52,8 @@ LAYERS: list[tuple[str, ...]] = [
     ("e2eplan.bench",),
     # the Params aggregate: one section per stage, so it imports every stage's config
     ("e2eplan.config",),
-    # the command line on top; nothing imports it but ``python -m e2eplan``
-    ("e2eplan.cli", "e2eplan.__main__"),
+    # the command line on top; nothing imports it but the console command (entry) and ``python -m e2eplan``
+    ("e2eplan.cli", "e2eplan.entry", "e2eplan.__main__"),
 ]
 """Layers, lowest first. A module belongs to the layer of its longest listed prefix
 (``e2eplan.sim.planners.learned`` → ``e2eplan.sim``; ``e2eplan`` is the ``__init__`` only). Modules of one layer may import each other

@@ -14,6 +14,37 @@ def _square(x):
     return x * x
 
 
+class _Unpicklable(Exception):
+    def __init__(self, x):  # two arguments in, one stored: unpickling it would fail
+        super().__init__(f"shard {x}")
+        self.handle = lambda: x
+
+
+def _fails_on_3(x):
+    if x == 3:
+        raise ValueError(f"bad shard {x}")
+    if x == 4:
+        raise _Unpicklable(x)
+    if x == 5:
+        import os
+
+        os._exit(7)  # the worker dies without a word
+    return x
+
+
+def test_a_worker_error_is_raised_in_the_parent_with_its_traceback():
+    with pytest.raises(ValueError, match="bad shard 3") as info:
+        run_shards(_fails_on_3, [0, 1, 2, 3], workers=2, quiet=True)
+    assert any("raised in a worker process, shard 3" in n and "_fails_on_3" in n for n in info.value.__notes__)
+    with pytest.raises(RuntimeError, match="_Unpicklable: shard 4"):
+        run_shards(_fails_on_3, [0, 4], workers=2, quiet=True)
+
+
+def test_a_worker_that_dies_is_one_clear_error():
+    with pytest.raises(E2eplanError, match=r"a worker process ended \(exit code 7\) while it ran shard 1 of 3"):
+        run_shards(_fails_on_3, [0, 5, 1], workers=2, quiet=True)
+
+
 def test_order_is_kept_across_backends():
     shards = list(range(7))
     expected = [x * x for x in shards]
