@@ -211,7 +211,7 @@ sim:
     margin: 0.0
     check_dt: 0.05
 bench:
-  top_k: 5
+  top_k: 4
   fallback_k: 15
   noopt_optimize: true
   max_test_samples: 0

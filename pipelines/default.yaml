@@ -20,7 +20,7 @@ build_primitives:
 # imitation 15 epochs over all train samples (~6,100, then ~7,200; ~480-730 samples/s), joint 4 epochs of
 # 2,048 samples (~75 samples/s, the layer's forward 70 % of a step); cut from 30 / all to fit the budget.
 train:
-  safety_candidates: 5  # the safety loss on the corridors of the top-5 primitives too (= bench.top_k)
+  safety_candidates: 5  # the safety loss on the corridors of the top-5 primitives too (>= bench.top_k)
   imitation:
     epochs: 15
     batch: 64
@@ -29,8 +29,8 @@ train:
     batch: 32
     samples_per_epoch: 2048
 bench:
-  top_k: 5  # corridors optimised per call (one batched solve); the gate picks the cheapest safe one
-  fallback_k: 15  # none of them flies: the next 15 in one more batch (joint model at rest: 12 -> 15 of 20 test images)
+  top_k: 4  # corridors optimised per call (one batched solve); the gate picks the cheapest safe one (val+train worlds, 144 episodes: top-4 reaches the goal as often as top-5)
+  fallback_k: 15  # none of them flies: the next 15, top_k at a time, until one flies (joint model at rest: 12 -> 15 of 20 test images)
   # 4 test worlds x 12 episodes x 3 planners (48 each) + a sweep of 4 seeds x 4 worlds (16 a point) x 3 more
   # speeds x 2 planners: 240 episodes, ~2,500 episode-seconds at ~14 s a classical and <= 8 s a learned
   # episode -> ~21 min with --workers 2; the latency calibration ~1 min, the ablation < 1 min.
