@@ -182,6 +182,7 @@ stages:
       - render_dataset
       - sim
       - bench.top_k
+      - bench.fallback_k
       - bench.noopt_optimize
       - aggregate
     outs:
