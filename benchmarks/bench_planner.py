@@ -2,7 +2,7 @@
 
     python benchmarks/bench_planner.py --model model.h5 --primitives primitives.h5 \
         --dataset dataset.h5 --worlds worlds.h5 [--plans 300] [--steps 6] \
-        [--backend torch|onnxruntime|both] [--onnx-options] [--no-throughput] [--top-k 5 --fallback-k 15]
+        [--backend torch|onnxruntime|both] [--onnx-options] [--no-throughput] [--top-k K --fallback-k F]
 
 Latency (a subprocess with torch, numba, BLAS and ONNX Runtime on 1 thread): ``LearnedPlanner.plan``
 on the dataset's test depth images (``--split``, default test) with their states, after a warm-up, each image planned by every
@@ -290,8 +290,12 @@ def main() -> None:
     ap.add_argument("--plans", type=int, default=300)
     ap.add_argument("--split", choices=("train", "val", "test"), default="test", help="which images (never tune on test: use val while tuning)")
     ap.add_argument("--steps", type=int, default=6)
-    ap.add_argument("--top-k", type=int, default=5, help="the 'bench' row's top_k (the default preset's bench.top_k)")
-    ap.add_argument("--fallback-k", type=int, default=15, help="the 'bench' row's fallback_k (the default preset's bench.fallback_k)")
+    from e2eplan.config import load_params
+
+    bench = load_params(preset="default").bench  # the one source of the bench's setting
+    ap.add_argument("--top-k", type=int, default=bench.top_k, help=f"the 'bench' row's top_k (default: the default preset's bench.top_k, {bench.top_k})")
+    ap.add_argument("--fallback-k", type=int, default=bench.fallback_k,
+                    help=f"the 'bench' row's fallback_k (default: the default preset's bench.fallback_k, {bench.fallback_k})")
     ap.add_argument("--backend", choices=("torch", "onnxruntime", "both"), default="both",
                     help="the planner's network runtime(s) to time (default both, on the same images)")
     ap.add_argument("--onnx-options", action="store_true", help="also time ONNX Runtime variants (optimisation levels, int8)")

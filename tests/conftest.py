@@ -40,6 +40,13 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto``: one worker more than the cores (at most 4 in all; ``--maxprocesses`` still caps
+    it). Many tests wait on subprocesses (the CLI, dvc, the stage's own workers), so one more keeps
+    the cores busy."""
+    return min(4, (os.cpu_count() or 1) + 1)
+
+
 def _digests(d: Path) -> dict[str, str]:
     """Name → sha256 of every file in ``d`` (a folder: ``"folder"``)."""
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "folder" for p in sorted(d.iterdir())}
