@@ -38,13 +38,20 @@ def pytest_collection_modifyitems(config, items):
     # the few long end-to-end runs first, so that pytest-xdist's workers start them at once and
     # spend the rest of the run on the short tests (the order of the others is kept)
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+    # pytest-xdist (--dist loadgroup): a package whose session fixtures are costly runs on one
+    # worker (each worker would build them again), and so do the parametrisations of a test that
+    # compiles numba kernels (concurrent workers would both compile what one caches for the other)
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            parts = Path(str(item.path)).relative_to(Path(__file__).parent).parts
+            if parts[0] in GROUPED_PACKAGES or "/".join(parts) in GROUPED_FILES:
+                item.add_marker(pytest.mark.xdist_group(parts[0] if parts[0] in GROUPED_PACKAGES else "/".join(parts)))
 
 
-def pytest_xdist_auto_num_workers(config):
-    """``-n auto``: one worker more than the cores (at most 4 in all; ``--maxprocesses`` still caps
-    it). Many tests wait on subprocesses (the CLI, dvc, the stage's own workers), so one more keeps
-    the cores busy."""
-    return min(4, (os.cpu_count() or 1) + 1)
+GROUPED_PACKAGES = ("aggregate", "bench", "expert", "train")
+"""Test packages with costly session fixtures (an aggregate round, trained pairs, expert tables)."""
+GROUPED_FILES = ("opt/test_compiled_backward.py",)
+"""Test files whose parametrisations compile the same numba kernels."""
 
 
 def _digests(d: Path) -> dict[str, str]:
