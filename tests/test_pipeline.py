@@ -26,7 +26,6 @@ def inspect(path, cwd):
     return json.loads(cli("inspect", str(path), "--json", cwd=cwd).stdout)
 
 
-@pytest.mark.xdist_group("tiny_pipeline")  # one worker: the second run finds numba's caches the first wrote
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("dvc") is None, reason="dvc not installed")
 def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):

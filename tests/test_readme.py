@@ -56,7 +56,6 @@ def test_readme_markers_are_named_and_few():
     assert sum(1 for b in blocks if b[1] in RUN_LANGUAGES and b[3] is None) >= 3
 
 
-@pytest.mark.xdist_group("tiny_pipeline")  # one worker: the second run finds numba's caches the first wrote
 @pytest.mark.slow
 def test_every_readme_block_runs(tmp_path):
     bin_dir = tmp_path / "bin"
