@@ -44,8 +44,9 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.get_closest_marker("xdist_group") is None:
             parts = Path(str(item.path)).relative_to(Path(__file__).parent).parts
-            if parts[0] in GROUPED_PACKAGES or "/".join(parts) in GROUPED_FILES:
-                item.add_marker(pytest.mark.xdist_group(parts[0] if parts[0] in GROUPED_PACKAGES else "/".join(parts)))
+            group = parts[0] if parts[0] in GROUPED_PACKAGES else "/".join(parts)
+            if group in GROUPED_PACKAGES or group in GROUPED_FILES:
+                item.add_marker(pytest.mark.xdist_group(group))
 
 
 GROUPED_PACKAGES = ("aggregate", "bench", "expert", "train")

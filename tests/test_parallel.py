@@ -15,7 +15,7 @@ def _square(x):
 
 
 class _Unpicklable(Exception):
-    def __init__(self, x):  # two arguments in, one stored: unpickling it would fail
+    def __init__(self, x):  # a lambda attribute: pickling it fails
         super().__init__(f"shard {x}")
         self.handle = lambda: x
 
