@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from e2eplan.opt.lbfgs import finite
 from e2eplan.traj.flatness import GRAVITY
@@ -124,11 +124,11 @@ def dense_violation(n_pieces, c, T, head, centers, half, prm, st) -> float:
     return worst
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True)
 def dense_check_batch(n_pieces, coeffs, T, head, centers, half, prm, viol):
     """coeffs (B, 6N, 3), T (B, N), head (B, 3, 3), centers, half (B, M, 3) → viol (B,)
     filled with :func:`dense_violation` (inf where not finite)."""
-    for b in prange(coeffs.shape[0]):
+    for b in range(coeffs.shape[0]):
         if finite(coeffs[b]) and finite(T[b]):
             viol[b] = dense_violation(n_pieces, coeffs[b], T[b], head[b], centers[b],
                                       half[b], prm, np.empty((4, 3)))

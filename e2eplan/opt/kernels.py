@@ -3,7 +3,7 @@
 Loop-style code, one problem at a time: one full solve (N = 4, λ = 5) is a few hundred
 objective evaluations of a 24-row banded system and ~40 samples, so Python's per-call overhead
 (not arithmetic) would dominate; here it is compiled once (``cache=True``, on the first call,
-never at import) and batches run in parallel over problems (``prange``). The generic L-BFGS is
+never at import) and batches run over row ranges on threads (:mod:`e2eplan.opt.rows`). The generic L-BFGS is
 :mod:`e2eplan.opt.lbfgs`, the dense check :mod:`e2eplan.opt.dense`; the penalty terms and the
 roles of the samples come from :mod:`e2eplan.opt.penalties` (their scalar twins), the same
 bodies as the numpy reference (:mod:`e2eplan.opt.objective`) and the torch objective
@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from e2eplan.opt.constants import NORM_EPS, NOT_FINITE
 from e2eplan.opt.dense import dense_violation
@@ -303,12 +303,13 @@ def _polish_row(b, x, n_pieces, head, tail, centers, half, prm, steps, grad_tol,
     status[b] = s
 
 
-@njit(cache=True, parallel=True)
-def polish_batch(x, n_pieces, head, tail, centers, half, prm, steps, grad_tol, damping, H,
-                 cost, energy, taken, grad_norm, status):
-    """Damped Newton on B problems in parallel from x (B, n) (in place): H (B, n, n) ← the
-    Hessian at the returned x; cost, energy, grad_norm (B,) and taken, status (B,) int64."""
-    for b in prange(x.shape[0]):
+@njit(cache=True, nogil=True)
+def polish_batch(lo, hi, x, n_pieces, head, tail, centers, half, prm, steps, grad_tol, damping,
+                 H, cost, energy, taken, grad_norm, status):
+    """Damped Newton on the rows lo..hi−1 of B problems from x (B, n) (in place): H (B, n, n) ←
+    the Hessian at the returned x; cost, energy, grad_norm (B,) and taken, status (B,) int64.
+    Rows over threads: :func:`e2eplan.opt.rows.run_rows`."""
+    for b in range(lo, hi):
         _polish_row(b, x, n_pieces, head, tail, centers, half, prm, steps, grad_tol, damping, H,
                     cost, energy, taken, grad_norm, status)
 
@@ -511,7 +512,7 @@ def param_grad_jvp(x, v, data, grad, gh_d, gt_d, gcen_d, ghalf_d):
     return f, e
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def finish_batch(x, n_pieces, head, tail, centers, half, prm, damping, H, L, cost, energy,
                  viol, step_ok):
     """What the layer reports and keeps at its solutions x (B, n), one thread (a few µs a
@@ -553,7 +554,7 @@ def finish_batch(x, n_pieces, head, tail, centers, half, prm, damping, H, L, cos
         step_ok[b] = finite(s)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def implicit_vjp_batch(x, grad_x, L, ok, n_pieces, head, tail, centers, half, prm, g_head,
                        g_tail, g_centers, g_half):
     """The implicit derivative's backward, one thread: for the upstream gradient grad_x
@@ -591,7 +592,7 @@ def implicit_vjp_batch(x, grad_x, L, ok, n_pieces, head, tail, centers, half, pr
                 g_half[b, i, d] = -gs[i, d]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def param_objective_jvp(x, v, n_pieces, head, tail, centers, half, prm):
     """Compiled :func:`param_grad_jvp` of one problem (for tests): → (D_v ∂J/∂head,
     D_v ∂J/∂tail (3, 3), D_v ∂J/∂centers, D_v ∂J/∂half (M, 3))."""
@@ -605,7 +606,7 @@ def param_objective_jvp(x, v, n_pieces, head, tail, centers, half, prm):
     return gh, gt, gc, gs
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def param_objective(x, n_pieces, head, tail, centers, half, prm):
     """Compiled :func:`param_grad` of one problem (for tests): → (J, ∇ₓJ (n,), ∂J/∂head,
     ∂J/∂tail (3, 3), ∂J/∂centers, ∂J/∂half (M, 3))."""
@@ -619,7 +620,7 @@ def param_objective(x, n_pieces, head, tail, centers, half, prm):
     return f, grad, gh, gt, gc, gs
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def energy_batch(head, tail, q, T, energy, g_head, g_tail, g_q, g_T):
     """∫‖jerk‖² dt of B MINCO trajectories and its exact gradient, one thread: head, tail
     (B, 3, 3), q (B, N−1, 3), T (B, N) → energy (B,), g_head, g_tail (B, 3, 3), g_q (B, N−1, 3),
@@ -726,19 +727,13 @@ def _plan_into(x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
     return f, e, it, ev, status, viol
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def plan_one(x, warm, n_pieces, head, tail, centers, half, prm, init_speed, init_duration_min,
              T, c):
     """Compiled :func:`_plan_into` of one problem: x (n,) in and out, T (N,), c (6N, 3)
     filled. → (J, energy, iterations, evaluations, status, max_violation)."""
     return _plan_into(x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
                       init_duration_min, T, c)
-
-
-SERIAL_BATCH_MAX = 7
-"""Batches up to this size run on one thread (:func:`plan_batch_serial`): waking the thread
-pool costs more than it saves there, a lot more on a loaded machine (B = 3, two threads on a
-busy two-core machine: 370 solves/s parallel against 2,000 serial)."""
 
 
 @jitable
@@ -755,27 +750,18 @@ def _plan_row(b, x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
     viol[b] = v
 
 
-@njit(cache=True)
-def plan_batch_serial(x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
-                      init_duration_min, T, c, cost, energy, iters, evals, status, viol):
-    """:func:`plan_batch` on the calling thread only (small batches)."""
-    for b in range(x.shape[0]):
-        _plan_row(b, x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
-                  init_duration_min, T, c, cost, energy, iters, evals, status, viol)
-
-
-@njit(cache=True, parallel=True)
-def plan_batch(x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
+@njit(cache=True, nogil=True)
+def plan_batch(lo, hi, x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
                init_duration_min, T, c, cost, energy, iters, evals, status, viol):
-    """Compiled batch of :func:`_plan_into`, problems in parallel (prange), no Python per
-    problem: x (B, n) in and out; head, tail (B, 3, 3); centers, half (B, M, 3); T (B, N),
-    c (B, 6N, 3) and the (B,) outputs filled."""
-    for b in prange(x.shape[0]):
+    """Compiled batch of :func:`_plan_into` over the rows lo..hi−1, no Python per problem:
+    x (B, n) in and out; head, tail (B, 3, 3); centers, half (B, M, 3); T (B, N), c (B, 6N, 3)
+    and the (B,) outputs filled. Rows over threads: :func:`e2eplan.opt.rows.run_rows`."""
+    for b in range(lo, hi):
         _plan_row(b, x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
                   init_duration_min, T, c, cost, energy, iters, evals, status, viol)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def objective(x, n_pieces, head, tail, centers, half, prm):
     """Compiled J(x) and ∇J(x) of one problem: → (J, energy, grad (n,))."""
     grad = np.empty(x.shape[0])

@@ -89,6 +89,15 @@ def cholesky_solve(L, b, out) -> None:
         out[i] = s / L[i, i]
 
 
+@jitable
+def _copy_matrix(src, dst) -> None:
+    """dst (n, m) ← src (n, m), element by element (a slice assignment would compile numba's
+    shape-mismatch message, seconds of compile for a check that cannot fail here)."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
+
+
 def make_newton(cost_grad):
     """The damped Newton polisher of ``cost_grad`` (see the module docstring)."""
 
@@ -139,7 +148,7 @@ def make_newton(cost_grad):
         if not fd_hessian(x, data, H, xp, gp, gm) or not math.isfinite(gn):
             return math.inf, math.inf, 0, math.inf, _NOT_FINITE
         best_f, best_e, best_gn = f, e, gn
-        best_H[:, :] = H
+        _copy_matrix(H, best_H)
         status = _MAX_ITER
         taken = 0
         while taken < steps:
@@ -179,14 +188,14 @@ def make_newton(cost_grad):
                 break
             if gn < best_gn:
                 best_f, best_e, best_gn = f, e, gn
-                best_H[:, :] = H
+                _copy_matrix(H, best_H)
                 for k in range(n):
                     best_x[k] = x[k]
         if best_gn <= grad_tol:
             status = _GRAD
         for k in range(n):
             x[k] = best_x[k]
-        H[:, :] = best_H
+        _copy_matrix(best_H, H)
         return best_f, best_e, taken, best_gn, status
 
     return newton

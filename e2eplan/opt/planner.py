@@ -19,6 +19,7 @@ from e2eplan.opt.errors import PlanInputError
 from e2eplan.opt.problem import (BatchPlanResult, PlanResult, as_float_array,  # noqa: F401
                                  check_init, finish, pack_params, pack_x, prepare_batch,
                                  validate_options, warm_start)
+from e2eplan.opt.rows import run_rows
 
 
 def plan_in_cubes_batch(head, tail, centers, half, limits: Limits | None = None, *,
@@ -29,7 +30,7 @@ def plan_in_cubes_batch(head, tail, centers, half, limits: Limits | None = None,
 
     head (B, 3, 3) rows p, v, a; tail (B, 3, 3) (None: last cube centre at rest);
     centers (B, Nλ, 3); half (B, Nλ) cube half sides or (B, Nλ, 3) box half extents (> 0).
-    backend "numba" (CPU, parallel over problems) or "torch" (batched modified Newton, on
+    backend "numba" (CPU, problems over threads: :mod:`e2eplan.opt.rows`) or "torch" (batched modified Newton, on
     ``device``; see :mod:`e2eplan.opt.solver_torch`). ``init`` = (q0 (B, N−1, 3), T0 (B, N))
     replaces the warm start. A failed solve is flagged (converged False, cost inf when the
     input was not finite), never NaN; unusable shapes or settings raise PlanInputError."""
@@ -60,9 +61,9 @@ def plan_in_cubes_batch(head, tail, centers, half, limits: Limits | None = None,
     evals = np.empty(B, dtype=np.int64)
     status = np.empty(B, dtype=np.int64)
     viol = np.empty(B)
-    run = kernels.plan_batch if B > kernels.SERIAL_BATCH_MAX else kernels.plan_batch_serial
-    run(x, init is None, pieces, head, tail, centers, half, prm, float(options.init_speed),
-        float(options.init_duration_min), T, c, cost, energy, iters, evals, status, viol)
+    run_rows(kernels.plan_batch, B, x, init is None, pieces, head, tail, centers, half, prm,
+             float(options.init_speed), float(options.init_duration_min), T, c, cost, energy,
+             iters, evals, status, viol)
     return BatchPlanResult(q=x[:, :3 * (pieces - 1)].reshape(B, pieces - 1, 3), T=T,
                            coeffs=c.reshape(B, pieces, 6, 3), cost=cost, energy=energy,
                            converged=np.isin(status, CONVERGED_STATUSES),
@@ -125,7 +126,7 @@ def polish_batch(x, head, tail, centers, half, limits: Limits | None = None, *,
     H = np.empty((B, n, n))
     cost, energy, gnorm = np.empty(B), np.empty(B), np.empty(B)
     taken, status = np.empty(B, dtype=np.int64), np.empty(B, dtype=np.int64)
-    kernels.polish_batch(x, pieces, head, tail, centers, half, pack_params(limits, options, rho, lam),
-                         int(steps), float(grad_tol), float(damping), H, cost, energy, taken, gnorm,
-                         status)
+    run_rows(kernels.polish_batch, B, x, pieces, head, tail, centers, half,
+             pack_params(limits, options, rho, lam), int(steps), float(grad_tol), float(damping),
+             H, cost, energy, taken, gnorm, status)
     return x, H, cost, energy, gnorm, taken, status

@@ -5,7 +5,7 @@ small (serial) batch equals a large (parallel) one."""
 import numpy as np
 import pytest
 
-from e2eplan.opt import Limits, SolverOptions, kernels, plan_in_cubes_batch, planner
+from e2eplan.opt import Limits, SolverOptions, kernels, plan_in_cubes_batch, planner, rows
 from e2eplan.traj import banded, minco
 from tests.opt.corridors import feasible_corridor
 
@@ -45,7 +45,7 @@ def test_compiled_warm_start_equals_numpy(seed):
 
 
 def test_serial_small_batch_equals_parallel_batch():
-    n = kernels.SERIAL_BATCH_MAX + 1
+    n = rows.SERIAL_BATCH_MAX + 1
     probs = [feasible_corridor(s) for s in range(n)]
     head, tail, centers, half = (np.stack(a) for a in zip(*[p[:4] for p in probs]))
     big = plan_in_cubes_batch(head, tail, centers, half)

@@ -1,0 +1,83 @@
+"""Batches of independent problems over threads: a compiled row kernel on contiguous row ranges.
+
+The batched kernels of :mod:`e2eplan.opt.kernels` take a row range ``lo, hi`` and release the
+GIL (``nogil=True``). :func:`run_rows` runs a small batch on the calling thread and splits a
+larger one into one contiguous range per thread (sizes differ by at most one, as numba's
+static ``prange`` schedule does). Rows are independent and each is written by one thread only,
+so the result does not depend on the thread count.
+
+Why threads and not ``parallel=True``: numba compiles a parallel kernel, and every helper it
+calls, a second time under the parallel flags; the solver's helpers are most of its code, and
+the second compilation took 40–50 s per kernel on a fresh checkout (tests, first runs). The
+thread count is numba's (``NUMBA_NUM_THREADS``, default: the usable cores).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+SERIAL_BATCH_MAX = 7
+"""Batches up to this size run on the calling thread: waking the threads costs more than it
+saves there, a lot more on a loaded machine (B = 3, two threads on a busy two-core machine:
+370 solves/s parallel against 2,000 serial)."""
+
+_pool: ThreadPoolExecutor | None = None
+_pool_pid = -1
+_pool_lock = threading.Lock()
+
+
+def thread_count() -> int:
+    """How many threads a large batch uses: numba's ``NUMBA_NUM_THREADS`` (≥ 1)."""
+    from numba import config
+
+    return max(1, int(config.NUMBA_NUM_THREADS))
+
+
+def row_ranges(rows: int, parts: int) -> list[tuple[int, int]]:
+    """``rows`` rows as at most ``parts`` contiguous, non-empty ranges [lo, hi) in order, their
+    sizes differing by at most one (the first ones larger)."""
+    parts = max(1, min(parts, rows))
+    size, extra = divmod(rows, parts)
+    out, lo = [], 0
+    for i in range(parts):
+        hi = lo + size + (1 if i < extra else 0)
+        if hi > lo:
+            out.append((lo, hi))
+        lo = hi
+    return out
+
+
+def _executor(threads: int) -> ThreadPoolExecutor:
+    """The process's pool of ``threads`` threads (made again after a fork or a new count)."""
+    global _pool, _pool_pid
+    with _pool_lock:
+        if _pool is None or _pool_pid != os.getpid() or _pool._max_workers != threads:
+            _pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="e2eplan-rows")
+            _pool_pid = os.getpid()
+        return _pool
+
+
+def run_rows(kernel, rows: int, *args) -> None:
+    """``kernel(lo, hi, *args)`` over the rows [0, rows): on this thread when the batch is small
+    (≤ :data:`SERIAL_BATCH_MAX`) or one thread is allowed, else one range per thread, waiting
+    for all of them; an exception in a range is raised here (the other ranges finish first)."""
+    threads = thread_count()
+    if rows <= SERIAL_BATCH_MAX or threads == 1:
+        kernel(0, rows, *args)
+        return
+    ranges = row_ranges(rows, threads)
+    futures = [_executor(threads).submit(kernel, lo, hi, *args) for lo, hi in ranges[1:]]
+    error = None
+    try:
+        kernel(ranges[0][0], ranges[0][1], *args)  # the calling thread takes the first range
+    except BaseException as exc:  # noqa: BLE001 - re-raised below, after the others finished
+        error = exc
+    for f in futures:
+        try:
+            f.result()
+        except BaseException as exc:  # noqa: BLE001
+            error = error or exc
+    if error is not None:
+        raise error
