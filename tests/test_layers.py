@@ -22,8 +22,9 @@ import pytest
 PACKAGE = Path(__file__).resolve().parent.parent / "e2eplan"
 
 LAYERS: list[tuple[str, ...]] = [
-    # the version and the leaves everything may use: error types, the config field helper, the array namespace Ops
-    ("e2eplan", "e2eplan.errors", "e2eplan.fields", "e2eplan.ops"),
+    # the version and the leaves everything may use: error types, the config field helper, the array namespace Ops,
+    # the numba kernel decorator
+    ("e2eplan", "e2eplan.errors", "e2eplan.fields", "e2eplan.ops", "e2eplan.kernel"),
     # generic machinery: HDF5 artifacts (hashes, schemas, output paths, reading and writing), the generic
     # config loader, workers, file locks, signals that stop a stage, the stage registry (it knows no stage;
     # the CLI collects them), what the tools print

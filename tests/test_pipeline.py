@@ -84,18 +84,22 @@ def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
     assert m.shape[1] > 3 * m.shape[0] and all(colour(m, (c - 0.02, c + 0.02, 0.08, 0.85)) > 0 for c in (0.19, 0.52, 0.835))
     assert json.loads((tmp_path / "train_joint" / "metrics.json").read_text())["val"]["samples"] > 0
     assert "Running stage" not in dvc("repro", "train_joint")  # nothing changed: nothing reruns
-    (tmp_path / "params.yaml").write_text(params.replace("  k: 8\n", "  k: 6\n"))
+    # a parameter of the DAgger round: that round and the stages after it run again, none before it
+    # (tests/test_registry.py holds every stage's params against the registry; this is the rerun)
+    changed = params.replace("aggregate:\n  rounds: 1\n  episodes_per_world: 2\n  seed: 0\n",
+                             "aggregate:\n  rounds: 1\n  episodes_per_world: 2\n  seed: 1\n")
+    assert changed != params
+    (tmp_path / "params.yaml").write_text(changed)
     out = dvc("repro", "train_joint")
-    assert "Running stage 'build_primitives'" in out and "Running stage 'render_dataset'" in out
-    assert "Running stage 'aggregate_1'" in out and "Running stage 'train_joint_0'" in out
-    assert "Running stage 'train_imitation'" in out and "Running stage 'train_joint'" in out
-    assert "Running stage 'gen_worlds'" not in out and "Running stage 'record_experts'" not in out
-    assert inspect(tmp_path / "primitives.h5", tmp_path)["summary"]["k"] == 6
+    ran = {stage for stage in ("gen_worlds", "record_experts", "build_primitives", "render_dataset", "train_imitation_0",
+                               "train_joint_0", "aggregate_1", "train_imitation", "train_joint") if f"Running stage '{stage}'" in out}
+    assert ran == {"aggregate_1", "train_imitation", "train_joint"}, out
+    assert inspect(tmp_path / "dataset-agg-1.h5", tmp_path)["config"]["aggregate"]["seed"] == 1
     # the bench stage, shortened (one 4 s episode per planner, no speed sweep): only it runs, and
     # `dvc metrics show` prints its metrics
     import yaml
 
-    p = yaml.safe_load(params.replace("  k: 8\n", "  k: 6\n"))
+    p = yaml.safe_load(changed)
     p["bench"].update(episodes_per_world=1, speed_limits=[], time_limit=4.0, max_test_samples=16)
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
     out = dvc("repro")

@@ -15,15 +15,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from e2eplan.geometry.voxel_walk import traverse
+from e2eplan.kernel import kernel
 
 SQRT2 = math.sqrt(2.0)
 SQRT3 = math.sqrt(3.0)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(inline="always")
 def octile(a0, a1, a2, b0, b1, b2):
     """Length of the shortest 26-connected path between two cells in empty space (cell units)."""
     d0 = abs(a0 - b0)
@@ -40,13 +40,13 @@ def octile(a0, a1, a2, b0, b1, b2):
     return (SQRT3 - SQRT2) * z + (SQRT2 - 1.0) * y + 1.0 * x
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(inline="always")
 def _bit(e0, e1, e2):
     """Bit of the offset e ∈ {−1, 0, 1}³ in a 3 × 3 × 3 neighbourhood mask (0 … 26)."""
     return (e0 + 1) * 9 + (e1 + 1) * 3 + (e2 + 1)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def move_boxes():
     """The move rule as masks: (27,) int64, at bit(d) the bits of every cell of the bounding box of
     {0, d} (the cells a move a → a + d needs free); bit(0, 0, 0) holds the cell itself."""
@@ -63,7 +63,7 @@ def move_boxes():
     return out
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(inline="always")
 def neighbourhood_blocked(occ, a0, a1, a2, lo, hi):
     """Mask (bits :func:`_bit`) of the cells a + e, e ∈ {−1, 0, 1}³, occupied or outside the window [lo, hi]."""
     m = 0
@@ -80,32 +80,32 @@ def neighbourhood_blocked(occ, a0, a1, a2, lo, hi):
     return m
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def move_allowed(occ, a0, a1, a2, d0, d1, d2, lo, hi):
     """Whether the move a → a + d stays in the window [lo, hi] and its bounding box is free (the
     box holds a + d, so a box cell outside the window means a target outside it)."""
     return (neighbourhood_blocked(occ, a0, a1, a2, lo, hi) & move_boxes()[_bit(d0, d1, d2)]) == 0
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(inline="always")
 def _before(f0, h0, f1, h1):
     """The open list's order: smaller f first, ties to the smaller h (the deeper node)."""
     return f0 < f1 or (f0 == f1 and h0 < h1)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(inline="always")
 def _heap_set(hf, hh, hn, i, f, h, node):
     hf[i] = f
     hh[i] = h
     hn[i] = node
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(inline="always")
 def _heap_move(hf, hh, hn, src, dst):
     _heap_set(hf, hh, hn, dst, hf[src], hh[src], hn[src])
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(inline="always")
 def _heap_pop(hf, hh, hn, size):
     """Remove the root of the binary heap (hf, hh, hn)[:size] (size ≥ 1) and sift the last entry
     down from the root (a hole moved down, the same final order as pairwise swaps) → its node."""
@@ -128,7 +128,7 @@ def _heap_pop(hf, hh, hn, size):
     return node
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(inline="always")
 def _heap_push(hf, hh, hn, size, f, h, node):
     """Add (f, h, node) at index ``size`` (capacity > size) and sift it up (a hole moved up)."""
     i = size
@@ -141,7 +141,7 @@ def _heap_push(hf, hh, hn, size, f, h, node):
     _heap_set(hf, hh, hn, i, f, h, node)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def astar(occ, start, goal, lo, hi):
     """Shortest 26-connected path from cell ``start`` to ``goal`` inside the window [lo, hi].
 
@@ -241,7 +241,7 @@ def astar(occ, start, goal, lo, hi):
     return path, g[t], expanded
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def line_free(occ, a, b, buf):
     """Whether every cell :func:`traverse` visits from a to b is free (buf: scratch)."""
     n = traverse(a, b, buf)
@@ -251,7 +251,7 @@ def line_free(occ, a, b, buf):
     return True
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def shorten(occ, path):
     """Greedy line-of-sight shortening of a cell path (K, 3): from each kept vertex jump to the
     furthest later vertex in sight (stopping at the first one out of sight). → indices (V,)
@@ -277,7 +277,7 @@ def shorten(occ, path):
     return keep[:count]
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _slab_free(occ, lo, hi, axis, index):
     """Whether the slab of the box [lo, hi] at ``index`` along ``axis`` is free."""
     a0, b0 = lo[0], hi[0]
@@ -300,7 +300,7 @@ def _slab_free(occ, lo, hi, axis, index):
     return True
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def grow_box(occ, lo, hi, max_cells):
     """Grow the free box [lo, hi] (inclusive cells, modified in place) one layer at a time in the
     order +x, −x, +y, −y, +z, −z while the new layer is free, inside the grid and the box keeps
@@ -333,7 +333,7 @@ def grow_box(occ, lo, hi, max_cells):
             break
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def box_chain(occ, chain, max_cells):
     """Boxes along a face- or move-connected chain of free cells (M, 3).
 

@@ -53,7 +53,9 @@ def astar(occ: np.ndarray, start: np.ndarray, goal: np.ndarray, lo: np.ndarray |
     shape = np.array(occ.shape, dtype=np.int64)
     lo = np.zeros(3, np.int64) if lo is None else np.asarray(lo, dtype=np.int64)
     hi = shape - 1 if hi is None else np.asarray(hi, dtype=np.int64)
-    path, cost, expanded = _kernels.astar(occ, np.asarray(start, dtype=np.int64), np.asarray(goal, dtype=np.int64), lo, hi)
+    # contiguous int64 cells: one compiled signature whatever slice the caller passes
+    cells = [np.ascontiguousarray(a, dtype=np.int64) for a in (start, goal, lo, hi)]
+    path, cost, expanded = _kernels.astar(occ, *cells)
     return SearchResult(path=path, cost=float(cost) * resolution, expanded=int(expanded))
 
 

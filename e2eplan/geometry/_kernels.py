@@ -10,10 +10,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from e2eplan.kernel import kernel
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@kernel(fastmath=False)
 def _column(x, y, z, col):
     dx = x - col[0]
     dy = y - col[1]
@@ -28,7 +29,7 @@ def _column(x, y, z, col):
     return inside + math.sqrt(er * er + ez * ez)
 
 
-@njit(cache=True, fastmath=False, nogil=True)
+@kernel(fastmath=False)
 def _ring(x, y, z, ring):
     # ring: cx, cy, cz, cos yaw, sin yaw, R, r
     qx = x - ring[0]
@@ -40,7 +41,7 @@ def _ring(x, y, z, ring):
     return math.sqrt(s * s + a * a) - ring[6]
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def world_sdf(p, cols, rings, ceiling, use_planes, origin, cell, dims, cell_start, cell_items,
               out_d, out_i):
     """p (P, 3); cols (n, 4); rings (m, 7); grid: origin (3,), cell size, dims (3,) int64,
@@ -92,7 +93,7 @@ def world_sdf(p, cols, rings, ceiling, use_planes, origin, cell, dims, cell_star
         out_i[k] = bi
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _cell_distances(c, cols, rings, ceiling, use_planes, buf):
     n = cols.shape[0]
     best = np.inf
@@ -109,7 +110,7 @@ def _cell_distances(c, cols, rings, ceiling, use_planes, buf):
     return best
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def cell_candidates(centres, cols, rings, ceiling, use_planes, slack):
     """For each cell centre (C, 3), the obstacles whose distance there is <= min + slack.
     Returns CSR (start (C + 1,), items) in obstacle ids."""
@@ -137,7 +138,7 @@ def cell_candidates(centres, cols, rings, ceiling, use_planes, slack):
 _EPS_PAR = 1e-12
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _roots(b_half, a, c):
     """Interval where a t^2 + 2 b_half t + c <= 0 (a > 0); (inf, -inf) when empty."""
     disc = b_half * b_half - a * c
@@ -150,7 +151,7 @@ def _roots(b_half, a, c):
     return min(r1, r2), max(r1, r2)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _slab1(o, d, lo, hi):
     if abs(d) < _EPS_PAR:
         if o >= lo and o <= hi:
@@ -161,7 +162,7 @@ def _slab1(o, d, lo, hi):
     return min(ta, tb), max(ta, tb)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _ray_column(ox, oy, oz, dx, dy, dz, col):
     px = ox - col[0]
     py = oy - col[1]
@@ -182,7 +183,7 @@ def _ray_column(ox, oy, oz, dx, dy, dz, col):
     return np.inf
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def cast_rays(o, d, cols, rings, ceiling, use_planes, max_dist, tol, max_steps, out):
     """Unit rays o, d (R, 3); cols (n, 4); rings (m, 7) (see world_sdf); writes out (R,)."""
     for k in range(o.shape[0]):

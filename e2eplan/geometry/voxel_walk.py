@@ -24,16 +24,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from e2eplan.kernel import kernel
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(inline="always")
 def voxel_of(x, y, z, ox, oy, oz, res):
     """Index (ix, iy, iz) of the voxel holding the point (x, y, z); (ox, oy, oz) the grid's origin."""
     return int(math.floor((x - ox) / res)), int(math.floor((y - oy) / res)), int(math.floor((z - oz) / res))
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(inline="always")
 def axis_setup(a, b, origin, res, i):
     """Set-up along one axis of the segment a → b that starts in voxel ``i``:
     (step ∈ {−1, 0, 1}, t_next, t_delta); a zero extent gives (0, inf, inf)."""
@@ -45,7 +46,7 @@ def axis_setup(a, b, origin, res, i):
     return 0, np.inf, np.inf
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(inline="always")
 def walk_step(ix, iy, iz, tx, ty, tz, sx, sy, sz, dx, dy, dz, lower_first):
     """One step of the walk: the voxel (ix, iy, iz) and boundary times (tx, ty, tz) after crossing
     the first boundary; steps (sx, sy, sz) and t_deltas (dx, dy, dz) from :func:`axis_setup`.
@@ -69,7 +70,7 @@ def walk_step(ix, iy, iz, tx, ty, tz, sx, sy, sz, dx, dy, dz, lower_first):
     return ix, iy, iz + sz, tx, ty, tz + dz
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def traverse(a, b, out):
     """Face-connected cells crossed by the segment between the centres of cells a and b (3D DDA).
 

@@ -28,7 +28,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from e2eplan.kernel import kernel
 
 # prm (float64) slots
 RADIUS, NEAR, FAR, FX, FY, CX, CY, U_LO, U_HI, V_LO, V_HI, DT, HORIZON, UNKNOWN_RANGE, SELF_RADIUS, MAX_SAMPLES = range(16)
@@ -44,7 +45,7 @@ MAX_PIECES = 128
 _INT64_MIN = np.int64(-9223372036854775808)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def build_tables(depth, near, far, plan, T):
     """depth (H, W) float → T[0] = the camera's sanitised float32 image (non-finite or ≤ 0 → far,
     then clipped to [near, far]), then each plan row (table, source, along rows?, shift, rows,
@@ -77,7 +78,7 @@ def build_tables(depth, near, far, plan, T):
     return T
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _pixel(e, size, offset):
     """One footprint edge: e (scaled) + offset clipped to [0, size + 1], truncated, minus 1."""
     e = e + offset
@@ -90,7 +91,7 @@ def _pixel(e, size, offset):
     return np.int64(e) - np.int64(1)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _edges(c, zs, a, r, scale, size, off_lo, off_hi):
     """The footprint's first and last pixel along one image axis (c: x or y, scale = f / a) → (lo, hi) int64."""
     half = math.sqrt(c * c + a) * r
@@ -98,7 +99,7 @@ def _edges(c, zs, a, r, scale, size, off_lo, off_hi):
     return _pixel((mid - half) * scale, size, off_lo), _pixel((mid + half) * scale, size, off_hi)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _rule(x, y, z, dmin, projectable, u0, u1, v0, v1, r, far, fx, fy, cx, cy, W, H, free, unknown, blocked, partial):
     """The gate's rule for one sphere centre given its footprint and the footprint's minimum
     depth (scalars only: array arguments would cost reference counting per sample) → code."""
@@ -117,7 +118,7 @@ def _rule(x, y, z, dmin, projectable, u0, u1, v0, v1, r, far, fx, fy, cx, cy, W,
     return unknown
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def status_kernel(p, n, tables, pair_by_extent, window, prm, iprm, out, idx=None):
     """Points p (3, ≥ n) (optical frame of the tables' image) → out[:n] int8 status codes; with
     idx (≥ n,) int64 the points p[:, idx[:n]] → out[idx[:n]] (None: numba compiles that away)."""
@@ -154,7 +155,7 @@ def status_kernel(p, n, tables, pair_by_extent, window, prm, iprm, out, idx=None
         out[i] = _rule(x, y, z, dmin, projectable, u0, u1, v0, v1, r, far, fx, fy, cx, cy, W, H, free, unknown, blocked, partial)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _pairwise_sum(a):
     """numpy's pairwise summation of a (n ≤ MAX_PIECES,), what ``ndarray.sum`` gives along a
     contiguous axis: sequential below 8, else 8 interleaved partial sums combined as a tree.
@@ -184,7 +185,7 @@ def _pairwise_sum(a):
     return res
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def verdict_kernel(status, p, times, start, end, k, S, prm, iprm, safe, safe_until, unknown):
     """Per-sample status (k S,), points p (3, ≥ k S) optical, times (k S,) → safe, safe_until,
     unknown (k,) (the gate's verdict rule, row by row)."""
@@ -216,7 +217,7 @@ def verdict_kernel(status, p, times, start, end, k, S, prm, iprm, safe, safe_unt
             safe_until[i] = start[i]
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def check_kernel(c, T, R, t, t_from, tables, pair_by_extent, window, prm, iprm, start, end, ends,
                  times, p, status, fresh, safe, safe_until, unknown):
     """k trajectories (coeffs c (k, N, 6, 3), durations T (k, N), frame F with p_optical = R p_F
@@ -346,6 +347,7 @@ class FastGate:
         """Sanitise depth (H, W) float into T[0] and fill the tables T (n, H, W) float32; returns T."""
         if depth.dtype != np.float32 and depth.dtype != np.float64:
             depth = np.asarray(depth, dtype=np.float32)  # what the camera's sanitize_depth does first
+        depth = np.ascontiguousarray(depth)  # a copy only of a strided view: one compiled layout
         return build_tables(depth, self.prm[NEAR], self.prm[FAR], self.plan, T)
 
     def check(self, c: np.ndarray, T: np.ndarray, R: np.ndarray, t: np.ndarray, t_from: float, tables: np.ndarray):

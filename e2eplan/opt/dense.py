@@ -17,8 +17,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from e2eplan.kernel import kernel
 from e2eplan.opt.lbfgs import finite
 from e2eplan.traj.flatness import GRAVITY
 from e2eplan.traj._jit import jitable
@@ -124,7 +124,7 @@ def dense_violation(n_pieces, c, T, head, centers, half, prm, st) -> float:
     return worst
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def dense_check_batch(n_pieces, coeffs, T, head, centers, half, prm, viol):
     """coeffs (B, 6N, 3), T (B, N), head (B, 3, 3), centers, half (B, M, 3) → viol (B,)
     filled with :func:`dense_violation` (inf where not finite)."""

@@ -28,8 +28,8 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from e2eplan.kernel import kernel
 from e2eplan.opt.constants import NORM_EPS, NOT_FINITE
 from e2eplan.opt.dense import dense_violation
 from e2eplan.opt.lbfgs import finite, make_lbfgs
@@ -303,7 +303,7 @@ def _polish_row(b, x, n_pieces, head, tail, centers, half, prm, steps, grad_tol,
     status[b] = s
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def polish_batch(lo, hi, x, n_pieces, head, tail, centers, half, prm, steps, grad_tol, damping,
                  H, cost, energy, taken, grad_norm, status):
     """Damped Newton on the rows lo..hi−1 of B problems from x (B, n) (in place): H (B, n, n) ←
@@ -512,7 +512,7 @@ def param_grad_jvp(x, v, data, grad, gh_d, gt_d, gcen_d, ghalf_d):
     return f, e
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def finish_batch(x, n_pieces, head, tail, centers, half, prm, damping, H, L, cost, energy,
                  viol, step_ok):
     """What the layer reports and keeps at its solutions x (B, n), one thread (a few µs a
@@ -554,7 +554,7 @@ def finish_batch(x, n_pieces, head, tail, centers, half, prm, damping, H, L, cos
         step_ok[b] = finite(s)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def implicit_vjp_batch(x, grad_x, L, ok, n_pieces, head, tail, centers, half, prm, g_head,
                        g_tail, g_centers, g_half):
     """The implicit derivative's backward, one thread: for the upstream gradient grad_x
@@ -592,7 +592,7 @@ def implicit_vjp_batch(x, grad_x, L, ok, n_pieces, head, tail, centers, half, pr
                 g_half[b, i, d] = -gs[i, d]
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def param_objective_jvp(x, v, n_pieces, head, tail, centers, half, prm):
     """Compiled :func:`param_grad_jvp` of one problem (for tests): → (D_v ∂J/∂head,
     D_v ∂J/∂tail (3, 3), D_v ∂J/∂centers, D_v ∂J/∂half (M, 3))."""
@@ -606,7 +606,7 @@ def param_objective_jvp(x, v, n_pieces, head, tail, centers, half, prm):
     return gh, gt, gc, gs
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def param_objective(x, n_pieces, head, tail, centers, half, prm):
     """Compiled :func:`param_grad` of one problem (for tests): → (J, ∇ₓJ (n,), ∂J/∂head,
     ∂J/∂tail (3, 3), ∂J/∂centers, ∂J/∂half (M, 3))."""
@@ -620,7 +620,7 @@ def param_objective(x, n_pieces, head, tail, centers, half, prm):
     return f, grad, gh, gt, gc, gs
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def energy_batch(head, tail, q, T, energy, g_head, g_tail, g_q, g_T):
     """∫‖jerk‖² dt of B MINCO trajectories and its exact gradient, one thread: head, tail
     (B, 3, 3), q (B, N−1, 3), T (B, N) → energy (B,), g_head, g_tail (B, 3, 3), g_q (B, N−1, 3),
@@ -727,15 +727,6 @@ def _plan_into(x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
     return f, e, it, ev, status, viol
 
 
-@njit(cache=True, nogil=True)
-def plan_one(x, warm, n_pieces, head, tail, centers, half, prm, init_speed, init_duration_min,
-             T, c):
-    """Compiled :func:`_plan_into` of one problem: x (n,) in and out, T (N,), c (6N, 3)
-    filled. → (J, energy, iterations, evaluations, status, max_violation)."""
-    return _plan_into(x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
-                      init_duration_min, T, c)
-
-
 @jitable
 def _plan_row(b, x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
               init_duration_min, T, c, cost, energy, iters, evals, status, viol):
@@ -750,7 +741,7 @@ def _plan_row(b, x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
     viol[b] = v
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def plan_batch(lo, hi, x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
                init_duration_min, T, c, cost, energy, iters, evals, status, viol):
     """Compiled batch of :func:`_plan_into` over the rows lo..hi−1, no Python per problem:
@@ -761,7 +752,7 @@ def plan_batch(lo, hi, x, warm, n_pieces, head, tail, centers, half, prm, init_s
                   init_duration_min, T, c, cost, energy, iters, evals, status, viol)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def objective(x, n_pieces, head, tail, centers, half, prm):
     """Compiled J(x) and ∇J(x) of one problem: → (J, energy, grad (n,))."""
     grad = np.empty(x.shape[0])

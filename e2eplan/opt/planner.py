@@ -93,11 +93,15 @@ def plan_in_cubes(head, tail, centers, half, limits: Limits | None = None, *,
     x = np.empty(4 * pieces - 3) if init is None else pack_x(init[0], init[1], options)[0]
     T = np.empty(pieces)
     c = np.empty((6 * pieces, 3))
-    f, e, it, _, st, v = kernels.plan_one(x, init is None, pieces, head_b[0], tail_b[0],
-                                          centers_b[0], half_b[0],
-                                          pack_params(limits, options, rho, lam),
-                                          float(options.init_speed),
-                                          float(options.init_duration_min), T, c)
+    out = np.empty((3, 1))  # cost, energy, max violation
+    counts = np.empty((3, 1), dtype=np.int64)  # iterations, evaluations, status
+    # the batch kernel on a batch of one (views of x, T, c): one compiled solver for both entry points
+    kernels.plan_batch(0, 1, x[None], init is None, pieces, head_b, tail_b, centers_b, half_b,
+                       pack_params(limits, options, rho, lam), float(options.init_speed),
+                       float(options.init_duration_min), T[None], c[None], out[0], out[1],
+                       counts[0], counts[1], counts[2], out[2])
+    f, e, v = float(out[0, 0]), float(out[1, 0]), float(out[2, 0])
+    it, st = int(counts[0, 0]), int(counts[2, 0])
     return PlanResult(q=x[:3 * (pieces - 1)].reshape(pieces - 1, 3), T=T,
                       coeffs=c.reshape(pieces, 6, 3), cost=f, energy=e,
                       converged=st in CONVERGED_STATUSES, iterations=it, max_violation=v,

@@ -16,9 +16,9 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from e2eplan.frames import HEADING_MIN_SPEED, heading_of
+from e2eplan.kernel import kernel
 from e2eplan.sim.config import SimConfig
 from e2eplan.sim.controller import control_law, mix, wrap_angle
 from e2eplan.sim.planners.base import Trajectory
@@ -26,7 +26,7 @@ from e2eplan.traj.flatness import GRAVITY
 from e2eplan.traj.poly import FALLING, NCOEF
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _tracker_step(t_local, coeffs, durations, position, velocity, R, omega, fallback, yaw, yaw_step, dt_ctrl,
                   min_speed, mass, J, kp, kv, kR, kw, g, A_inv, rotor_max):
     """One control step, compiled: the reference's position … jerk at t_local (the start state
@@ -89,7 +89,7 @@ class Tracker:
         """→ rotor thrusts (4,) and the reference position (3,) at time t."""
         rotors, self.yaw, p_ref = _tracker_step(
             float(t - traj.t0), traj.coeffs, traj.durations, state.position, state.velocity, state.rotation,
-            state.omega_body, np.asarray(heading_fallback, dtype=np.float64), self.yaw, self.yaw_step, self.dt,
+            state.omega_body, np.ascontiguousarray(heading_fallback, dtype=np.float64), self.yaw, self.yaw_step, self.dt,
             HEADING_MIN_SPEED, self.mass, self.J, *self.gains, GRAVITY, self.A_inv, self.rotor_max)
         return rotors, p_ref
 

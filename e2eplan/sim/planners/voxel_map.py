@@ -24,14 +24,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from e2eplan.expert.grid import OccupancyGrid, free_threshold
 from e2eplan.geometry.voxel_walk import axis_setup, voxel_of, walk_step
+from e2eplan.kernel import kernel
 from e2eplan.render.camera import Camera, optical_to_world
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _fuse(logodds, mark, count, blocked, static, ball, cam, dirs, rng, hit_ok, grid_origin, res, scan,
           l_hit, l_miss, l_min, l_max, touched):
     """Fuse R rays: cam (3,), unit dirs (R, 3), range (R,) to the end point, hit_ok (R,) whether the
@@ -112,7 +112,7 @@ def _fuse(logodds, mark, count, blocked, static, ball, cam, dirs, rng, hit_ok, g
     return flips
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _any_blocked(blocked, points, grid_origin, res):
     nx, ny, nz = blocked.shape
     for i in range(points.shape[0]):
@@ -126,7 +126,7 @@ def _any_blocked(blocked, points, grid_origin, res):
     return False
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _min_clearance_sq(logodds, points, grid_origin, res, radius):
     """min over points (P, 3) of the squared distance to the centre of an occupied voxel, searched
     within ``radius`` (m) of each point; radius² when none is that close."""
