@@ -8,7 +8,6 @@ import os
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -34,9 +33,10 @@ WORKER = textwrap.dedent('''
     import numpy as np
     sys.path.insert(0, sys.argv[1])
     import kernels_under_test as k
-    go = float(sys.argv[2])
-    while time.time() < go:
-        time.sleep(0.005)
+    ready = os.path.join(sys.argv[1], f"ready.{os.getpid()}")
+    open(ready, "w").close()
+    while len([n for n in os.listdir(sys.argv[1]) if n.startswith("ready.")]) < 2:  # both imported numba
+        time.sleep(0.002)
     k.wavy(np.ones((3, 3)))
     print(json.dumps({"hits": sum(k.wavy.stats.cache_hits.values()), "misses": sum(k.wavy.stats.cache_misses.values())}))
 ''')
@@ -68,8 +68,7 @@ def test_of_two_processes_starting_together_one_compiles_and_one_loads(tmp_path)
     (tmp_path / "kernels_under_test.py").write_text(KERNELS)
     (tmp_path / "worker.py").write_text(WORKER)
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
-    go = time.time() + 4.0  # both import numba first, then call at the same moment
-    procs = [subprocess.Popen([sys.executable, str(tmp_path / "worker.py"), str(tmp_path), str(go)], env=env,
+    procs = [subprocess.Popen([sys.executable, str(tmp_path / "worker.py"), str(tmp_path)], env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
     results = []
     for p in procs:

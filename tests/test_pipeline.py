@@ -1,6 +1,8 @@
 """End to end: the tiny preset through every stage by `dvc repro` (which runs the CLI commands of
 dvc.yaml); the README test runs the same stages by hand with --preset tiny."""
 
+import contextlib
+import io
 import json
 import os
 import shutil
@@ -23,7 +25,13 @@ def cli(*args, cwd):
 
 
 def inspect(path, cwd):
-    return json.loads(cli("inspect", str(path), "--json", cwd=cwd).stdout)
+    """``e2eplan inspect PATH --json`` in this process (the same command, without a Python start)."""
+    from e2eplan.cli import main
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["inspect", str(Path(cwd) / path), "--json"]) == 0
+    return json.loads(out.getvalue())
 
 
 @pytest.mark.slow
