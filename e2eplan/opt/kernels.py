@@ -593,31 +593,24 @@ def implicit_vjp_batch(x, grad_x, L, ok, n_pieces, head, tail, centers, half, pr
 
 
 @kernel()
-def param_objective_jvp(x, v, n_pieces, head, tail, centers, half, prm):
-    """Compiled :func:`param_grad_jvp` of one problem (for tests): → (D_v ∂J/∂head,
-    D_v ∂J/∂tail (3, 3), D_v ∂J/∂centers, D_v ∂J/∂half (M, 3))."""
+def param_objective(x, v, n_pieces, head, tail, centers, half, prm):
+    """Compiled :func:`param_grad` and :func:`param_grad_jvp` along v (n,) of one problem (for
+    tests; one kernel for both, so the suite compiles their shared tree once): → (J, ∇ₓJ (n,),
+    ∂J/∂head, ∂J/∂tail (3, 3), ∂J/∂centers, ∂J/∂half (M, 3), then D_v of the same four)."""
     grad = np.empty(x.shape[0])
     gh = np.empty((3, 3))
     gt = np.empty((3, 3))
     gc = np.empty(centers.shape)
     gs = np.empty(centers.shape)
-    param_grad_jvp(x, v, (n_pieces, head, tail, centers, half, prm, work_arrays(n_pieces)),
-                   grad, gh, gt, gc, gs)
-    return gh, gt, gc, gs
-
-
-@kernel()
-def param_objective(x, n_pieces, head, tail, centers, half, prm):
-    """Compiled :func:`param_grad` of one problem (for tests): → (J, ∇ₓJ (n,), ∂J/∂head,
-    ∂J/∂tail (3, 3), ∂J/∂centers, ∂J/∂half (M, 3))."""
-    grad = np.empty(x.shape[0])
-    gh = np.empty((3, 3))
-    gt = np.empty((3, 3))
-    gc = np.empty(centers.shape)
-    gs = np.empty(centers.shape)
-    f, _ = param_grad(x, (n_pieces, head, tail, centers, half, prm, work_arrays(n_pieces)),
-                      grad, gh, gt, gc, gs)
-    return f, grad, gh, gt, gc, gs
+    data = (n_pieces, head, tail, centers, half, prm, work_arrays(n_pieces))
+    f, _ = param_grad(x, data, grad, gh, gt, gc, gs)
+    jvp_grad = np.empty(x.shape[0])
+    jh = np.empty((3, 3))
+    jt = np.empty((3, 3))
+    jc = np.empty(centers.shape)
+    js = np.empty(centers.shape)
+    param_grad_jvp(x, v, data, jvp_grad, jh, jt, jc, js)
+    return f, grad, gh, gt, gc, gs, jh, jt, jc, js
 
 
 @kernel()

@@ -91,7 +91,7 @@ def test_param_grad_equals_torch_autograd(seed, boxes, which):
     on perturbed problems where every penalty is active."""
     options = OPTION_SETS[which]
     x, arrays, prm = _problem(seed, boxes, options)
-    f, g, *grads = kernels.param_objective(x, 4, *arrays, prm)
+    f, g, *grads = kernels.param_objective(x, np.zeros_like(x), 4, *arrays, prm)[:6]
     J, X, P = _torch_J(x, arrays, options)
     refs = torch.autograd.grad(J.sum(), (X, *P))
     assert f == pytest.approx(J.item(), rel=1e-12)
@@ -109,7 +109,7 @@ def test_param_grad_jvp_is_the_exact_mixed_derivative(seed, boxes, which):
     options = OPTION_SETS[which]
     x, arrays, prm = _problem(seed, boxes, options)
     v = np.random.default_rng(seed).normal(size=x.size)
-    got = kernels.param_objective_jvp(x, v, 4, *arrays, prm)
+    got = kernels.param_objective(x, v, 4, *arrays, prm)[6:]
     J, X, P = _torch_J(x, arrays, options)
     (gx,) = torch.autograd.grad(J.sum(), X, create_graph=True)
     refs = torch.autograd.grad((gx * torch.tensor(v[None])).sum(), P)
@@ -117,8 +117,8 @@ def test_param_grad_jvp_is_the_exact_mixed_derivative(seed, boxes, which):
         ref = ref[0].numpy()
         assert np.abs(ref - g).max() <= 1e-9 * max(1.0, np.abs(ref).max())
     eps = 1e-6
-    plus = kernels.param_objective(x + eps * v, 4, *arrays, prm)[2:]
-    minus = kernels.param_objective(x - eps * v, 4, *arrays, prm)[2:]
+    plus = kernels.param_objective(x + eps * v, v, 4, *arrays, prm)[2:6]
+    minus = kernels.param_objective(x - eps * v, v, 4, *arrays, prm)[2:6]
     for g, a, b in zip(got, plus, minus):
         fd = (a - b) / (2 * eps)
         assert np.abs(fd - g).max() <= 1e-4 * max(1.0, np.abs(g).max())
