@@ -35,9 +35,6 @@ def pytest_collection_modifyitems(config, items):
         if bench:
             config.hook.pytest_deselected(items=bench)
             items[:] = [item for item in items if not item.get_closest_marker("bench")]
-    # the few long end-to-end runs first, so that pytest-xdist's workers start them at once and
-    # spend the rest of the run on the short tests (the order of the others is kept)
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
     # pytest-xdist (--dist loadgroup): a package whose session fixtures are costly runs on one
     # worker (each worker would build them again), and so do the parametrisations of a test that
     # compiles numba kernels (concurrent workers would both compile what one caches for the other)
@@ -47,8 +44,21 @@ def pytest_collection_modifyitems(config, items):
             group = parts[0] if parts[0] in GROUPED_PACKAGES else "/".join(parts)
             if group in GROUPED_PACKAGES or group in GROUPED_FILES:
                 item.add_marker(pytest.mark.xdist_group(group))
+    # the longest runs first (one per worker: the dvc run, then the README's), then the other slow
+    # ones, then the groups (a group is one unit of work), then the rest, so that pytest-xdist's
+    # workers start the long units at once and spend the end of the run on short tests (the order
+    # within a rank is kept; --no-loadscope-reorder keeps xdist from putting the largest groups first)
+    def rank(item):
+        first = next((i for i, name in enumerate(LONGEST) if item.nodeid.startswith(name)), None)
+        if first is not None:
+            return first
+        return len(LONGEST) + (0 if item.get_closest_marker("slow") else 1 if item.get_closest_marker("xdist_group") else 2)
+
+    items.sort(key=rank)
 
 
+LONGEST = ("tests/test_pipeline.py::test_dvc_repro", "tests/test_readme.py::test_every_readme_block_runs")
+"""The two longest tests (2-3 and 1-2 minutes), started first, one on each of the first two workers."""
 GROUPED_PACKAGES = ("aggregate", "bench", "expert", "train")
 """Test packages with costly session fixtures (an aggregate round, trained pairs, expert tables)."""
 GROUPED_FILES = ("opt/test_compiled_backward.py",)
