@@ -18,6 +18,19 @@ def run(*args, cwd=None):
     return subprocess.run([*CLI, *args], capture_output=True, text=True, cwd=cwd, env=env, timeout=120)
 
 
+def run_here(args, cwd, capfd, monkeypatch):
+    """``e2eplan ARGS`` in this process (``cli.main``, what the command runs after its imports):
+    → (exit status, stdout, stderr). The bad-input tables run here, without a Python start each;
+    test_bad_input_from_a_new_interpreter runs one case as the installed command does."""
+    from e2eplan.cli import main
+
+    monkeypatch.chdir(cwd)
+    capfd.readouterr()
+    code = main(list(args))
+    out, err = capfd.readouterr()
+    return code, out, err
+
+
 @pytest.fixture(scope="module")
 def worlds(tmp_path_factory):
     d = tmp_path_factory.mktemp("cli")
@@ -74,13 +87,22 @@ BAD = [
 
 
 @pytest.mark.parametrize("name, args, code, needle", BAD, ids=[b[0] for b in BAD])
-def test_bad_input(name, args, code, needle, tmp_path, worlds):
-    proc = run(*args(tmp_path, worlds), cwd=tmp_path)
-    assert proc.returncode == code, (proc.returncode, proc.stderr)
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
+def test_bad_input(name, args, code, needle, tmp_path, worlds, capfd, monkeypatch):
+    got, out, err = run_here(args(tmp_path, worlds), tmp_path, capfd, monkeypatch)
+    assert got == code, (got, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
     assert needle in lines[0]
-    assert "Traceback" not in proc.stderr + proc.stdout
+    assert "Traceback" not in err + out
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_bad_input_from_a_new_interpreter(tmp_path, worlds):
+    """One case of the table through ``python -m e2eplan.cli``: the same line and status from
+    the interpreter's own exit."""
+    proc = run("gen-worlds", "--out", str(tmp_path / "x.h5"), "--set", "gen_worlds.width=-5", cwd=tmp_path)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "gen_worlds.width" in proc.stderr and "Traceback" not in proc.stderr + proc.stdout
     assert not (tmp_path / "x.h5").exists()
 
 
@@ -101,13 +123,13 @@ STAGE_BAD = [
 
 
 @pytest.mark.parametrize("name, args, code, needle", STAGE_BAD, ids=[b[0] for b in STAGE_BAD])
-def test_stage_bad_input(name, args, code, needle, tiny_stage_inputs):
+def test_stage_bad_input(name, args, code, needle, tiny_stage_inputs, capfd, monkeypatch):
     d = tiny_stage_inputs
     (d / "cut.h5").write_bytes((d / "experts.h5").read_bytes()[:4000])
-    proc = run(*args, "--preset", "tiny", "-q", cwd=d)
-    assert proc.returncode == code, (proc.returncode, proc.stderr)
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
+    got, _, err = run_here([*args, "--preset", "tiny", "-q"], d, capfd, monkeypatch)
+    assert got == code, (got, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
     assert needle in lines[0]
-    assert "Traceback" not in proc.stderr
+    assert "Traceback" not in err
     assert not (d / "x.h5").exists()
