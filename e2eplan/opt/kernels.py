@@ -279,39 +279,24 @@ newton = make_newton(cost_grad)
 """Damped Newton over :func:`cost_grad` (:func:`e2eplan.opt.newton.make_newton`)."""
 
 
-@jitable
-def _polish_row(b, x, n_pieces, head, tail, centers, half, prm, steps, grad_tol, damping, H,
-                cost, energy, taken, grad_norm, status):
-    """Problem b of a batch through :func:`newton`, its outputs into row b."""
-    if not (finite(x[b]) and finite(head[b]) and finite(tail[b]) and finite(centers[b])
-            and finite(half[b])):
-        cost[b] = math.inf
-        energy[b] = math.inf
-        taken[b] = 0
-        grad_norm[b] = math.inf
-        status[b] = NOT_FINITE
-        for i in range(H.shape[1]):
-            for j in range(H.shape[2]):
-                H[b, i, j] = 1.0 if i == j else 0.0
-        return
-    data = (n_pieces, head[b], tail[b], centers[b], half[b], prm, work_arrays(n_pieces))
-    f, e, k, gn, s = newton(x[b], data, steps, grad_tol, damping, H[b])
-    cost[b] = f
-    energy[b] = e
-    taken[b] = k
-    grad_norm[b] = gn
-    status[b] = s
-
-
 @kernel()
 def polish_batch(lo, hi, x, n_pieces, head, tail, centers, half, prm, steps, grad_tol, damping,
                  H, cost, energy, taken, grad_norm, status):
-    """Damped Newton on the rows lo..hi−1 of B problems from x (B, n) (in place): H (B, n, n) ←
-    the Hessian at the returned x; cost, energy, grad_norm (B,) and taken, status (B,) int64.
-    Rows over threads: :func:`e2eplan.opt.rows.run_rows`."""
+    """Damped Newton (:func:`newton`) on the rows lo..hi−1 of B problems from x (B, n) (in
+    place): H (B, n, n) ← the Hessian at the returned x; cost, energy, grad_norm (B,) and taken,
+    status (B,) int64; a row whose input is not finite: inf, 0 steps, NOT_FINITE, H = I. Rows
+    over threads: :func:`e2eplan.opt.rows.run_rows`."""
     for b in range(lo, hi):
-        _polish_row(b, x, n_pieces, head, tail, centers, half, prm, steps, grad_tol, damping, H,
-                    cost, energy, taken, grad_norm, status)
+        if (finite(x[b]) and finite(head[b]) and finite(tail[b]) and finite(centers[b])
+                and finite(half[b])):
+            data = (n_pieces, head[b], tail[b], centers[b], half[b], prm, work_arrays(n_pieces))
+            cost[b], energy[b], taken[b], grad_norm[b], status[b] = newton(
+                x[b], data, steps, grad_tol, damping, H[b])
+            continue
+        cost[b], energy[b], taken[b], grad_norm[b], status[b] = math.inf, math.inf, 0, math.inf, NOT_FINITE
+        for i in range(H.shape[1]):
+            for k in range(H.shape[2]):
+                H[b, i, k] = 1.0 if i == k else 0.0
 
 
 @jitable
@@ -720,20 +705,6 @@ def _plan_into(x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
     return f, e, it, ev, status, viol
 
 
-@jitable
-def _plan_row(b, x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
-              init_duration_min, T, c, cost, energy, iters, evals, status, viol):
-    """Problem b of a batch through :func:`_plan_into`, its outputs into row b."""
-    f, e, it, ev, s, v = _plan_into(x[b], warm, n_pieces, head[b], tail[b], centers[b],
-                                    half[b], prm, init_speed, init_duration_min, T[b], c[b])
-    cost[b] = f
-    energy[b] = e
-    iters[b] = it
-    evals[b] = ev
-    status[b] = s
-    viol[b] = v
-
-
 @kernel()
 def plan_batch(lo, hi, x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
                init_duration_min, T, c, cost, energy, iters, evals, status, viol):
@@ -741,8 +712,9 @@ def plan_batch(lo, hi, x, warm, n_pieces, head, tail, centers, half, prm, init_s
     x (B, n) in and out; head, tail (B, 3, 3); centers, half (B, M, 3); T (B, N), c (B, 6N, 3)
     and the (B,) outputs filled. Rows over threads: :func:`e2eplan.opt.rows.run_rows`."""
     for b in range(lo, hi):
-        _plan_row(b, x, warm, n_pieces, head, tail, centers, half, prm, init_speed,
-                  init_duration_min, T, c, cost, energy, iters, evals, status, viol)
+        cost[b], energy[b], iters[b], evals[b], status[b], viol[b] = _plan_into(
+            x[b], warm, n_pieces, head[b], tail[b], centers[b], half[b], prm, init_speed,
+            init_duration_min, T[b], c[b])
 
 
 @kernel()

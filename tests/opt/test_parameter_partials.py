@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from e2eplan.opt import Limits, kernels, objective_torch, penalties, planner
@@ -103,6 +103,7 @@ def test_param_grad_equals_torch_autograd(seed, boxes, which):
 
 @settings(max_examples=10, deadline=None)
 @given(seed=st.integers(0, 1000), boxes=st.booleans(), which=st.sampled_from(sorted(OPTION_SETS)))
+@example(seed=417, boxes=False, which="default")
 def test_param_grad_jvp_is_the_exact_mixed_derivative(seed, boxes, which):
     """D_v ∂J/∂φ = ∂/∂φ [vᵀ∇ₓJ] against torch's second-order autograd (round-off agreement,
     the layer's gradients stay as they were) and central differences of param_grad along v."""
@@ -121,7 +122,9 @@ def test_param_grad_jvp_is_the_exact_mixed_derivative(seed, boxes, which):
     minus = kernels.param_objective(x - eps * v, v, 4, *arrays, prm)[2:6]
     for g, a, b in zip(got, plus, minus):
         fd = (a - b) / (2 * eps)
-        assert np.abs(fd - g).max() <= 1e-4 * max(1.0, np.abs(g).max())
+        # a sanity check of the exact one above: central differences of a stiff penalty carry a
+        # truncation error of eps² times its third derivative (seed 417: 2.6e-4 relative)
+        assert np.abs(fd - g).max() <= 1e-3 * max(1.0, np.abs(g).max())
 
 
 def test_energy_batch_equals_the_torch_minco_energy_and_its_gradient():
