@@ -9,7 +9,8 @@ so the result does not depend on the thread count.
 Why threads and not ``parallel=True``: numba compiles a parallel kernel, and every helper it
 calls, a second time under the parallel flags; the solver's helpers are most of its code, and
 the second compilation took 40–50 s per kernel on a fresh checkout (tests, first runs). The
-thread count is numba's (``NUMBA_NUM_THREADS``, default: the usable cores).
+thread count is numba's: ``numba.set_num_threads(n)`` (the benchmarks' one-core figures) or
+``NUMBA_NUM_THREADS`` (default: the usable cores).
 """
 
 from __future__ import annotations
@@ -29,10 +30,11 @@ _pool_lock = threading.Lock()
 
 
 def thread_count() -> int:
-    """How many threads a large batch uses: numba's ``NUMBA_NUM_THREADS`` (≥ 1)."""
-    from numba import config
+    """How many threads a large batch uses: numba's (``numba.get_num_threads()``: what
+    ``numba.set_num_threads`` set in this thread, else ``NUMBA_NUM_THREADS``), ≥ 1."""
+    import numba
 
-    return max(1, int(config.NUMBA_NUM_THREADS))
+    return max(1, int(numba.get_num_threads()))
 
 
 def row_ranges(rows: int, parts: int) -> list[tuple[int, int]]:

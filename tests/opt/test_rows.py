@@ -58,3 +58,15 @@ def test_an_error_in_one_range_is_raised_after_all_ranges_ran(monkeypatch):
     with pytest.raises(ValueError, match="range 4"):
         rows.run_rows(kernel, 12, out)
     assert sorted(done) == [0, 8] and out[:4].all() and out[8:].all() and not out[4:8].any()
+
+
+def test_the_thread_count_is_numbas_runtime_setting():
+    import numba
+
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        assert rows.thread_count() == 1
+    finally:
+        numba.set_num_threads(before)
+    assert rows.thread_count() == before >= 1
