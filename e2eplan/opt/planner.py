@@ -52,23 +52,29 @@ def plan_in_cubes_batch(head, tail, centers, half, limits: Limits | None = None,
 
     kernels.ensure_fresh_cache()
     x = np.empty((B, 4 * pieces - 3)) if init is None else pack_x(init[0], init[1], options)
-    prm = pack_params(limits, options, rho, lam)
-    T = np.empty((B, pieces))
-    c = np.empty((B, 6 * pieces, 3))
-    cost = np.empty(B)
-    energy = np.empty(B)
-    iters = np.empty(B, dtype=np.int64)
-    evals = np.empty(B, dtype=np.int64)
-    status = np.empty(B, dtype=np.int64)
-    viol = np.empty(B)
-    run_rows(kernels.plan_batch, B, x, init is None, pieces, head, tail, centers, half, prm,
-             float(options.init_speed), float(options.init_duration_min), T, c, cost, energy,
-             iters, evals, status, viol)
+    T, c, cost, energy, iters, status, viol = _plan_rows(
+        x, init is None, pieces, head, tail, centers, half, pack_params(limits, options, rho, lam), options)
     return BatchPlanResult(q=x[:, :3 * (pieces - 1)].reshape(B, pieces - 1, 3), T=T,
                            coeffs=c.reshape(B, pieces, 6, 3), cost=cost, energy=energy,
                            converged=np.isin(status, CONVERGED_STATUSES),
                            iterations=iters, max_violation=viol,
                            feasible=viol <= options.feasibility_tol, status=status)
+
+
+def _plan_rows(x, warm: bool, pieces: int, head, tail, centers, half, prm, options: SolverOptions):
+    """:func:`e2eplan.opt.kernels.plan_batch` over the B rows of x (B, 4N−3), solved in place
+    (over threads: :func:`~e2eplan.opt.rows.run_rows`) → T (B, N), c (B, 6N, 3), cost, energy
+    (B,), iterations, status (B,) int64, max violation (B,)."""
+    from e2eplan.opt import kernels
+
+    B = x.shape[0]
+    T, c = np.empty((B, pieces)), np.empty((B, 6 * pieces, 3))
+    cost, energy, viol = np.empty(B), np.empty(B), np.empty(B)
+    iters, evals, status = (np.empty(B, dtype=np.int64) for _ in range(3))
+    run_rows(kernels.plan_batch, B, x, warm, pieces, head, tail, centers, half, prm,
+             float(options.init_speed), float(options.init_duration_min), T, c, cost, energy,
+             iters, evals, status, viol)
+    return T, c, cost, energy, iters, status, viol
 
 
 def plan_in_cubes(head, tail, centers, half, limits: Limits | None = None, *,
@@ -91,17 +97,12 @@ def plan_in_cubes(head, tail, centers, half, limits: Limits | None = None, *,
     kernels.ensure_fresh_cache()
     init = check_init(init, 1, pieces, options, single=True)
     x = np.empty(4 * pieces - 3) if init is None else pack_x(init[0], init[1], options)[0]
-    T = np.empty(pieces)
-    c = np.empty((6 * pieces, 3))
-    out = np.empty((3, 1))  # cost, energy, max violation
-    counts = np.empty((3, 1), dtype=np.int64)  # iterations, evaluations, status
-    # the batch kernel on a batch of one (views of x, T, c): one compiled solver for both entry points
-    kernels.plan_batch(0, 1, x[None], init is None, pieces, head_b, tail_b, centers_b, half_b,
-                       pack_params(limits, options, rho, lam), float(options.init_speed),
-                       float(options.init_duration_min), T[None], c[None], out[0], out[1],
-                       counts[0], counts[1], counts[2], out[2])
-    f, e, v = float(out[0, 0]), float(out[1, 0]), float(out[2, 0])
-    it, st = int(counts[0, 0]), int(counts[2, 0])
+    # the batch kernel on a batch of one (x[None] a view: x is solved in place)
+    T, c, cost, energy, iters, status, viol = _plan_rows(
+        x[None], init is None, pieces, head_b, tail_b, centers_b, half_b,
+        pack_params(limits, options, rho, lam), options)
+    T, c = T[0], c[0]
+    f, e, v, it, st = float(cost[0]), float(energy[0]), float(viol[0]), int(iters[0]), int(status[0])
     return PlanResult(q=x[:3 * (pieces - 1)].reshape(pieces - 1, 3), T=T,
                       coeffs=c.reshape(pieces, 6, 3), cost=f, energy=e,
                       converged=st in CONVERGED_STATUSES, iterations=it, max_violation=v,

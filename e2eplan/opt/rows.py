@@ -26,6 +26,7 @@ saves there, a lot more on a loaded machine (B = 3, two threads on a busy two-co
 
 _pool: ThreadPoolExecutor | None = None
 _pool_pid = -1
+_pool_threads = 0
 _pool_lock = threading.Lock()
 
 
@@ -53,11 +54,11 @@ def row_ranges(rows: int, parts: int) -> list[tuple[int, int]]:
 
 def _executor(threads: int) -> ThreadPoolExecutor:
     """The process's pool of ``threads`` threads (made again after a fork or a new count)."""
-    global _pool, _pool_pid
+    global _pool, _pool_pid, _pool_threads
     with _pool_lock:
-        if _pool is None or _pool_pid != os.getpid() or _pool._max_workers != threads:
+        if _pool is None or _pool_pid != os.getpid() or _pool_threads != threads:
             _pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="e2eplan-rows")
-            _pool_pid = os.getpid()
+            _pool_pid, _pool_threads = os.getpid(), threads
         return _pool
 
 
