@@ -10,9 +10,8 @@ bodies as the numpy reference (:mod:`e2eplan.opt.objective`) and the torch objec
 (:mod:`e2eplan.opt.objective_torch`); the tests hold the three equal.
 
 The differentiable layer's CPU path uses the same objective for its implicit derivative:
-:func:`param_grad` (∂J/∂φ, φ = head, tail, cube centres and half extents) and
-:func:`param_grad_jvp` (its exact derivative along a direction in x, the mixed second
-derivative), driven by :func:`finish_batch` and :func:`implicit_vjp_batch`; :func:`energy_batch`
+:func:`param_grad_jvp` (∂/∂φ [vᵀ∇ₓJ], φ = head, tail, cube centres and half extents: the
+exact mixed second derivative), driven by :func:`finish_batch` and :func:`implicit_vjp_batch`; :func:`energy_batch`
 is the trajectory energy with its gradient. Held equal to torch autograd by tests/opt.
 
 Decision vector x (n,) = [q (N−1, 3) row-major, τ (N,)], T = duration_floor + T(τ).
@@ -132,13 +131,10 @@ def sample_cubes(st, centers, half, k: int, point: bool, prev: bool, this: bool,
 
 
 @jitable
-def penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, wv, wa,
-                     gcen=None, ghalf=None) -> float:
+def penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, wv, wa) -> float:
     """Σ penalties over the K = limit_samples samples per piece (t = (j/K)·T_i): the cube of
     each constraint point, the between-points term, the four limits; adds ∂/∂c to gc (6N, 3)
-    and the explicit ∂/∂T to gT (N,). Work: st (4, 3), wp, wv, wa (3,). With arrays gcen,
-    ghalf (M, 3) (None in the solver's calls: numba compiles that branch away) it also adds
-    the partials in the cube centres and half extents to them."""
+    and the explicit ∂/∂T to gT (N,). Work: st (4, 3), wp, wv, wa (3,)."""
     lam = prm.lam
     ks = prm.limit_samples
     head_in = True
@@ -168,12 +164,6 @@ def penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, w
                     wp[0] += w * gx
                     wp[1] += w * gy
                     wp[2] += w * gz
-                    if gcen is not None:
-                        for d in range(3):
-                            _, hi, lo = cube_axis_sides_s(st[0, d], centers[kk, d], half[kk, d] - m,
-                                                          prm.mu_cube)
-                            gcen[kk, d] += w * (lo - hi)
-                            ghalf[kk, d] -= w * (hi + lo)
             if not _within_limits(st, prm):
                 pv, vx, vy, vz = norm_limit_s(st[1, 0], st[1, 1], st[1, 2], prm.pen_v_max,
                                               prm.mu_dyn)
@@ -210,13 +200,6 @@ def cost_grad(x, data, grad):
     centers, half (M, 3), prm, work) with work = :func:`work_arrays` of N. Afterwards
     work[1] holds the coefficients c (6N, 3), work[2] the adjoint ν = A⁻ᵀ ∂J/∂c (rows 0–2:
     ∂J/∂head, rows 6N−3…: ∂J/∂tail) and work[3] the durations T (N,)."""
-    return _cost_grad(x, data, grad, None, None)
-
-
-@jitable
-def _cost_grad(x, data, grad, gcen, ghalf):
-    """:func:`cost_grad`, and with arrays gcen, ghalf (M, 3) (zeroed by the caller) the
-    partials of J in the cube centres and half extents added to them (None: compiled away)."""
     n_pieces, head, tail, centers, half, prm, work = data
     ab, c, gc, T, gT, gq, st, wp, wv, wa, lu_count, lu_index = work
     nq = 3 * (n_pieces - 1)
@@ -238,8 +221,7 @@ def _cost_grad(x, data, grad, gcen, ghalf):
         cost += prm.rho * T[i]
         gT[i] += prm.rho
     # penalty partials
-    cost += penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, wv, wa,
-                             gcen, ghalf)
+    cost += penalty_partials(n_pieces, c, T, head, centers, half, prm, gc, gT, st, wp, wv, wa)
     # adjoint: gc ← A⁻ᵀ ∂J/∂c, then ∂J/∂q and the total ∂J/∂T
     minco.solve_transposed_sparse(ab, lu_count, lu_index, gc)
     minco.propagate_adjoint(T, c, gc, gT, gq)
@@ -251,8 +233,6 @@ def _cost_grad(x, data, grad, gcen, ghalf):
             e = q[i, d] - centers[k, d]
             cost += prm.w_tie * e * e
             gq[i, d] += 2.0 * prm.w_tie * e
-            if gcen is not None:
-                gcen[k, d] -= 2.0 * prm.w_tie * e
     # ∇τ
     for i in range(n_pieces - 1):
         for d in range(3):
@@ -297,26 +277,6 @@ def polish_batch(lo, hi, x, n_pieces, head, tail, centers, half, prm, steps, gra
         for i in range(H.shape[1]):
             for k in range(H.shape[2]):
                 H[b, i, k] = 1.0 if i == k else 0.0
-
-
-@jitable
-def param_grad(x, data, grad, g_head, g_tail, g_centers, g_half):
-    """J at x (n,) and its partials in the parameters: ∇ₓJ to grad (n,), ∂J/∂head and ∂J/∂tail
-    (3, 3) (the adjoint ν's first and last three rows: head and tail are rows of b in
-    A c = b), ∂J/∂centers and ∂J/∂half (M, 3) (the cube and between-points penalties, the
-    waypoint tie; the start-in-cube test is a comparison and has none). → (J, energy)."""
-    n_pieces = data[0]
-    work = data[6]
-    g_centers[:, :] = 0.0
-    g_half[:, :] = 0.0
-    f, e = _cost_grad(x, data, grad, g_centers, g_half)
-    nu = work[2]
-    n6 = 6 * n_pieces
-    for k in range(3):
-        for d in range(3):
-            g_head[k, d] = nu[k, d]
-            g_tail[k, d] = nu[n6 - 3 + k, d]
-    return f, e
 
 
 @jitable
@@ -453,8 +413,8 @@ def _penalty_partials_jvp(n_pieces, c, cd, T, Td, head, centers, half, prm, gcd,
 
 @jitable
 def param_grad_jvp(x, v, data, grad, gh_d, gt_d, gcen_d, ghalf_d):
-    """The derivative of :func:`param_grad`'s ∂J/∂φ along v (n,) in x, exactly (forward mode
-    by hand): ∂/∂φ [vᵀ∇ₓJ] = D_v ∂J/∂φ into gh_d, gt_d (3, 3) (head, tail) and gcen_d, ghalf_d
+    """The derivative of ∂J/∂φ along v (n,) in x, exactly (forward mode by hand):
+    ∂/∂φ [vᵀ∇ₓJ] = D_v ∂J/∂φ into gh_d, gt_d (3, 3) (head, tail) and gcen_d, ghalf_d
     (M, 3). The chain: Ṫ = T'(τ)·v_τ; ċ = A⁻¹(ḃ − Ȧc) (ḃ the waypoint rows v_q); the
     derivative ġ of ∂J/∂c (energy and penalty partials); ν̇ = A⁻ᵀ(ġ − Ȧᵀν), whose head and
     tail rows are the head and tail parts; the penalties' and the tie's parts directly.
@@ -499,16 +459,15 @@ def param_grad_jvp(x, v, data, grad, gh_d, gt_d, gcen_d, ghalf_d):
 
 @kernel()
 def finish_batch(x, n_pieces, head, tail, centers, half, prm, damping, H, L, cost, energy,
-                 viol, step_ok):
+                 grad, viol, step_ok):
     """What the layer reports and keeps at its solutions x (B, n), one thread (a few µs a
     problem): cost, energy (B,) = J and ∫‖jerk‖² at x (inf where the input is not finite);
-    viol (B,) the dense check of the trajectory (:func:`dense_violation`, inf where its
+    grad (B, n) = ∇ₓJ at x (NaN where the input is not finite); viol (B,) the dense check of the trajectory (:func:`dense_violation`, inf where its
     coefficients are not finite); L (B, n, n) the lower Cholesky factor of H + μI with
     μ = damping·max(1, max|diag H|) (:func:`~e2eplan.opt.newton.shifted_cholesky`); step_ok
     (B,) bool: that first shift was positive definite and the Newton step (H + μI)⁻¹∇J(x) is
     finite — the rule of :func:`e2eplan.opt.implicit.implicit_output`."""
     n = x.shape[1]
-    g = np.empty(n)
     s = np.empty(n)
     st = np.empty((4, 3))
     work = work_arrays(n_pieces)
@@ -518,8 +477,10 @@ def finish_batch(x, n_pieces, head, tail, centers, half, prm, damping, H, L, cos
                 and finite(half[b])):
             cost[b] = math.inf
             energy[b] = math.inf
+            grad[b, :] = math.nan
             viol[b] = math.inf
             continue
+        g = grad[b]
         data = (n_pieces, head[b], tail[b], centers[b], half[b], prm, work)
         f, e = cost_grad(x[b], data, g)
         cost[b] = f if math.isfinite(f) else math.inf
@@ -575,27 +536,6 @@ def implicit_vjp_batch(x, grad_x, L, ok, n_pieces, head, tail, centers, half, pr
             for d in range(3):
                 g_centers[b, i, d] = -gc[i, d]
                 g_half[b, i, d] = -gs[i, d]
-
-
-@kernel()
-def param_objective(x, v, n_pieces, head, tail, centers, half, prm):
-    """Compiled :func:`param_grad` and :func:`param_grad_jvp` along v (n,) of one problem (for
-    tests; one kernel for both, so the suite compiles their shared tree once): → (J, ∇ₓJ (n,),
-    ∂J/∂head, ∂J/∂tail (3, 3), ∂J/∂centers, ∂J/∂half (M, 3), then D_v of the same four)."""
-    grad = np.empty(x.shape[0])
-    gh = np.empty((3, 3))
-    gt = np.empty((3, 3))
-    gc = np.empty(centers.shape)
-    gs = np.empty(centers.shape)
-    data = (n_pieces, head, tail, centers, half, prm, work_arrays(n_pieces))
-    f, _ = param_grad(x, data, grad, gh, gt, gc, gs)
-    jvp_grad = np.empty(x.shape[0])
-    jh = np.empty((3, 3))
-    jt = np.empty((3, 3))
-    jc = np.empty(centers.shape)
-    js = np.empty(centers.shape)
-    param_grad_jvp(x, v, data, jvp_grad, jh, jt, jc, js)
-    return f, grad, gh, gt, gc, gs, jh, jt, jc, js
 
 
 @kernel()
@@ -715,14 +655,6 @@ def plan_batch(lo, hi, x, warm, n_pieces, head, tail, centers, half, prm, init_s
         cost[b], energy[b], iters[b], evals[b], status[b], viol[b] = _plan_into(
             x[b], warm, n_pieces, head[b], tail[b], centers[b], half[b], prm, init_speed,
             init_duration_min, T[b], c[b])
-
-
-@kernel()
-def objective(x, n_pieces, head, tail, centers, half, prm):
-    """Compiled J(x) and ∇J(x) of one problem: → (J, energy, grad (n,))."""
-    grad = np.empty(x.shape[0])
-    f, e = cost_grad(x, (n_pieces, head, tail, centers, half, prm, work_arrays(n_pieces)), grad)
-    return f, e, grad
 
 
 _SOURCES = ("opt/kernels.py", "opt/constants.py", "opt/lbfgs.py", "opt/newton.py", "opt/dense.py",

@@ -263,7 +263,7 @@ class CubeTrajectoryLayer(nn.Module):
         cost, energy, viol = np.empty(B), np.empty(B), np.empty(B)
         step_ok = np.zeros(B, dtype=np.bool_)
         kernels.finish_batch(x_np, self.pieces, h, t, c, s, prm, self.damping, H_np, L, cost, energy,
-                             viol, step_ok)
+                             np.empty((B, n)), viol, step_ok)
         as_t = lambda a: torch.as_tensor(a, dtype=torch.float64, device=centers.device)  # noqa: E731
         return as_t(cost), as_t(energy), as_t(viol), NumbaSolution(x_np, L, step_ok, (h, t, c, s, prm, self.pieces))
 

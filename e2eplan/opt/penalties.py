@@ -136,7 +136,7 @@ def cube_axis_s(p: float, c: float, h: float, mu: float):
 def cube_axis_sides_s(p: float, c: float, h: float, mu: float):
     """One axis of :func:`cube_penalty` with both sides' slopes: (value, ℓ'(p − c − h),
     ℓ'(c − p − h)). The partials of the value: ∂/∂p = hi − lo, ∂/∂c = lo − hi, ∂/∂h = −hi − lo
-    (the parameter gradient of the implicit derivative, :func:`e2eplan.opt.kernels.param_grad`)."""
+    (the cube terms of the implicit derivative, :func:`e2eplan.opt.kernels.param_grad_jvp`)."""
     v_hi, g_hi = smoothed_l1_s(p - c - h, mu)
     v_lo, g_lo = smoothed_l1_s(c - p - h, mu)
     return v_hi + v_lo, g_hi, g_lo

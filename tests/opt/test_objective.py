@@ -37,11 +37,23 @@ def perturbed_problem(seed, boxes=False, shrink=0.3):
     return x, head, tail, centers, half
 
 
+def compiled_objective(x, arrays, prm):
+    """J, the energy and ∇ₓJ (n,) of one problem by the layer's compiled call
+    (:func:`kernels.finish_batch`, with H = I: its factor is not looked at here).
+    ``arrays`` = (head, tail, centers, half) as the kernels take them (``prepare_batch``'s)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)[None]
+    n = x.shape[1]
+    cost, energy, viol, grad = np.empty(1), np.empty(1), np.empty(1), np.empty((1, n))
+    kernels.finish_batch(x, 4, *(np.ascontiguousarray(a[None]) for a in arrays), prm, 1e-9, np.eye(n)[None],
+                         np.zeros((1, n, n)), cost, energy, grad, viol, np.zeros(1, np.bool_))
+    return cost[0], energy[0], grad[0]
+
+
 def kernel_eval(x, head, tail, centers, half, options=OPTS):
     hb, tb, cb, hfb, lam = planner.prepare_batch(head[None], tail[None], centers[None],
                                                  half[None], 4)
     prm = planner.pack_params(Limits(), options, RHO, lam)
-    return kernels.objective(np.ascontiguousarray(x), 4, hb[0], tb[0], cb[0], hfb[0], prm)
+    return compiled_objective(x, (hb[0], tb[0], cb[0], hfb[0]), prm)
 
 
 def numpy_eval(x, head, tail, centers, half, options=OPTS):

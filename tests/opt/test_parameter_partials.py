@@ -1,5 +1,5 @@
-"""The kernels' parameter partials behind the layer's compiled implicit backward
-(e2eplan.opt.kernels.param_grad, param_grad_jvp, energy_batch) and the penalties' curvature
+"""The kernels' partials behind the layer's compiled implicit backward (the gradient of
+finish_batch, the mixed derivative of implicit_vjp_batch, energy_batch) and the penalties' curvature
 twins, against torch autograd of the torch objective (exact) and central differences."""
 
 import dataclasses
@@ -15,7 +15,7 @@ from e2eplan.opt import Limits, kernels, objective_torch, penalties, planner
 from e2eplan.ops import torch_ops
 from e2eplan.traj import minco_torch
 from e2eplan.traj.flatness import GRAVITY
-from tests.opt.test_objective import OPTS, RHO, perturbed_problem, torch_args
+from tests.opt.test_objective import OPTS, RHO, compiled_objective, perturbed_problem, torch_args
 
 MU = 0.05
 LIM = Limits()
@@ -84,21 +84,29 @@ def _torch_J(x, arrays, options):
 OPTION_SETS = {"default": OPTS, "no_between": dataclasses.replace(OPTS, weight_between=0.0)}
 
 
+def compiled_jvp(x, v, arrays, prm):
+    """D_v ∂J/∂φ = ∂/∂φ [vᵀ∇ₓJ] (head, tail (3, 3), centers, half (M, 3)) by the layer's compiled
+    backward: :func:`kernels.implicit_vjp_batch` with the factor L = I gives −∂/∂φ [vᵀ∇ₓJ]."""
+    n = x.size
+    outs = [np.empty((1, 3, 3)), np.empty((1, 3, 3)), np.empty((1, *arrays[2].shape)), np.empty((1, *arrays[2].shape))]
+    kernels.implicit_vjp_batch(x[None], v[None], np.eye(n)[None], np.ones(1, np.bool_), 4,
+                               *(np.ascontiguousarray(a[None]) for a in arrays), prm, *outs)
+    return [-o[0] for o in outs]
+
+
 @settings(max_examples=10, deadline=None)
 @given(seed=st.integers(0, 1000), boxes=st.booleans(), which=st.sampled_from(sorted(OPTION_SETS)))
-def test_param_grad_equals_torch_autograd(seed, boxes, which):
-    """∂J/∂(x, head, tail, centers, half) of the kernel against autograd of the torch objective,
-    on perturbed problems where every penalty is active."""
+def test_compiled_gradient_equals_torch_autograd(seed, boxes, which):
+    """J and ∇ₓJ of the layer's compiled call against autograd of the torch objective, on
+    perturbed problems where every penalty is active, with and without the between-points term."""
     options = OPTION_SETS[which]
     x, arrays, prm = _problem(seed, boxes, options)
-    f, g, *grads = kernels.param_objective(x, np.zeros_like(x), 4, *arrays, prm)[:6]
-    J, X, P = _torch_J(x, arrays, options)
-    refs = torch.autograd.grad(J.sum(), (X, *P))
+    f, _, g = compiled_objective(x, arrays, prm)
+    J, X, _ = _torch_J(x, arrays, options)
+    (ref,) = torch.autograd.grad(J.sum(), X)
+    ref = ref[0].numpy()
     assert f == pytest.approx(J.item(), rel=1e-12)
-    assert np.abs(grads[3]).max() > 0  # the half extents' partials are exercised
-    for ref, got in zip(refs, (g, *grads)):
-        ref = ref[0].numpy()
-        assert np.abs(ref - got).max() <= 1e-11 * max(1.0, np.abs(ref).max())
+    assert np.abs(ref - g).max() <= 1e-11 * max(1.0, np.abs(ref).max())
 
 
 @settings(max_examples=10, deadline=None)
@@ -106,25 +114,29 @@ def test_param_grad_equals_torch_autograd(seed, boxes, which):
 @example(seed=417, boxes=False, which="default")
 def test_param_grad_jvp_is_the_exact_mixed_derivative(seed, boxes, which):
     """D_v ∂J/∂φ = ∂/∂φ [vᵀ∇ₓJ] against torch's second-order autograd (round-off agreement,
-    the layer's gradients stay as they were) and central differences of param_grad along v."""
+    the layer's gradients stay as they were) and central differences of vᵀ∇ₓJ along a
+    direction w in the parameters (the mixed partials are symmetric)."""
     options = OPTION_SETS[which]
     x, arrays, prm = _problem(seed, boxes, options)
-    v = np.random.default_rng(seed).normal(size=x.size)
-    got = kernels.param_objective(x, v, 4, *arrays, prm)[6:]
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=x.size)
+    got = compiled_jvp(x, v, arrays, prm)
     J, X, P = _torch_J(x, arrays, options)
     (gx,) = torch.autograd.grad(J.sum(), X, create_graph=True)
     refs = torch.autograd.grad((gx * torch.tensor(v[None])).sum(), P)
     for ref, g in zip(refs, got):
         ref = ref[0].numpy()
         assert np.abs(ref - g).max() <= 1e-9 * max(1.0, np.abs(ref).max())
+    w = [rng.normal(size=a.shape) for a in arrays]
     eps = 1e-6
-    plus = kernels.param_objective(x + eps * v, v, 4, *arrays, prm)[2:6]
-    minus = kernels.param_objective(x - eps * v, v, 4, *arrays, prm)[2:6]
-    for g, a, b in zip(got, plus, minus):
-        fd = (a - b) / (2 * eps)
-        # a sanity check of the exact one above: central differences of a stiff penalty carry a
-        # truncation error of eps² times its third derivative (seed 417: 2.6e-4 relative)
-        assert np.abs(fd - g).max() <= 1e-3 * max(1.0, np.abs(g).max())
+    vg = [v @ compiled_objective(x, [a + sign * eps * d for a, d in zip(arrays, w)], prm)[2] for sign in (1, -1)]
+    fd = (vg[0] - vg[1]) / (2 * eps)
+    exact = sum(float((g * d).sum()) for g, d in zip(got, w))
+    scale = sum(float(np.abs(g * d).sum()) for g, d in zip(got, w))
+    # a sanity check of the exact one above, relative to the size of the terms it sums: central
+    # differences of a stiff penalty carry eps² times its third derivative (≤ 5e-6 of it over
+    # 1200 problems, seeds 0-299)
+    assert abs(fd - exact) <= 2e-5 * max(1.0, scale)
 
 
 def test_energy_batch_equals_the_torch_minco_energy_and_its_gradient():
