@@ -224,13 +224,17 @@ def _run_pool(fn: Callable, shards: Sequence, workers: int, done: Callable[[int,
     _stop_workers(pool, now=False)
 
 
+SCHEDULER_TIMEOUT = "4s"
+"""How long ``--scheduler`` tries to reach the Dask scheduler before the one-line error."""
+
+
 def _run_dask(fn: Callable, shards: Iterable, address: str, done: Callable[[int, Any], None]) -> None:
     try:
         from distributed import Client, as_completed
     except ImportError:  # pragma: no cover - depends on the environment
         raise E2eplanError("--scheduler needs dask.distributed: pip install 'e2eplan[dask]'") from None
     try:
-        client = Client(address, timeout="4s")
+        client = Client(address, timeout=SCHEDULER_TIMEOUT)
     except (OSError, TimeoutError) as exc:
         raise E2eplanError(f"cannot reach Dask scheduler {address}: {exc}") from None
     with client:

@@ -44,21 +44,29 @@ def pytest_collection_modifyitems(config, items):
             group = parts[0] if parts[0] in GROUPED_PACKAGES else "/".join(parts)
             if group in GROUPED_PACKAGES or group in GROUPED_FILES:
                 item.add_marker(pytest.mark.xdist_group(group))
-    # the longest runs first (one per worker: the dvc run, then the README's), then the other slow
-    # ones, then the groups (a group is one unit of work), then the rest, so that pytest-xdist's
-    # workers start the long units at once and spend the end of the run on short tests (the order
-    # within a rank is kept; --no-loadscope-reorder keeps xdist from putting the largest groups first)
+    # the order (within a rank, the collection's; --no-loadscope-reorder keeps pytest-xdist from
+    # putting the largest groups first): ORDER, then the other slow runs, then the other groups (a
+    # group is one unit of work), then the rest; so the workers start the long units at once and
+    # spend the end of the run on short tests
     def rank(item):
-        first = next((i for i, name in enumerate(LONGEST) if item.nodeid.startswith(name)), None)
+        first = next((i for i, name in enumerate(ORDER) if item.nodeid.startswith(name)), None)
         if first is not None:
             return first
-        return len(LONGEST) + (0 if item.get_closest_marker("slow") else 1 if item.get_closest_marker("xdist_group") else 2)
+        return len(ORDER) + (0 if item.get_closest_marker("slow") else 1 if item.get_closest_marker("xdist_group") else 2)
 
     items.sort(key=rank)
 
 
-LONGEST = ("tests/test_pipeline.py::test_dvc_repro", "tests/test_readme.py::test_every_readme_block_runs")
-"""The two longest tests (2-3 and 1-2 minutes), started first, one on each of the first two workers."""
+COMPILE_FIRST = ("tests/bench/", "tests/model/test_gate_compiled.py", "tests/sim/test_sim_controller.py",
+                 "tests/opt/test_parameter_partials.py", "tests/opt/test_objective.py", "tests/model/test_gate.py")
+"""The bench group (its first flight compiles the solver, which nearly every other test needs), then
+tests that compile the other trees without it (the depth gate, the tracker, the layer's finish
+and backward). On an empty numba cache one worker compiles those while the other compiles the
+solver, instead of waiting on the other's lock (e2eplan.kernel) for the solver, the gate and the
+tracker in turn: a fresh clone's fast lane took 155 s before this order, 106 s after it."""
+ORDER = ("tests/test_pipeline.py::test_dvc_repro", *COMPILE_FIRST, "tests/test_readme.py::test_every_readme_block_runs")
+"""The run's first units: the dvc run (the longest, 2-3 minutes; its subprocesses compile the
+pipeline's kernels) on one worker, COMPILE_FIRST on the other, then the README's run (1-2 minutes)."""
 GROUPED_PACKAGES = ("aggregate", "bench", "expert", "train")
 """Test packages with costly session fixtures (an aggregate round, trained pairs, expert tables)."""
 GROUPED_FILES = ("opt/test_compiled_backward.py",)

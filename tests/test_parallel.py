@@ -61,9 +61,12 @@ def test_dask_local_cluster_gives_the_same_worlds(tmp_path):
     assert hashlib.sha256(local.read_bytes()).digest() == hashlib.sha256(remote.read_bytes()).digest()
 
 
-def test_bad_worker_count_and_unreachable_scheduler():
+def test_bad_worker_count_and_unreachable_scheduler(monkeypatch):
+    import e2eplan.parallel
+
     with pytest.raises(E2eplanError, match="--workers"):
         run_shards(_square, [1], workers=0, quiet=True)
+    monkeypatch.setattr(e2eplan.parallel, "SCHEDULER_TIMEOUT", "0.5s")  # the refusal, without 4 s of retries
     with pytest.raises(E2eplanError, match="cannot reach Dask scheduler"):
         run_shards(_square, [1], scheduler="tcp://127.0.0.1:9", quiet=True)
 

@@ -102,13 +102,11 @@ def test_an_existing_output_is_replaced_whole(model, tmp_path, capsys):
     OrtNetwork(out)
 
 
-def test_the_installed_command_exits_as_documented(model, tmp_path):
-    """The console script in a subprocess: exit codes and the one stderr line, no traceback."""
+def test_a_refused_export_in_a_new_interpreter_is_one_line_exit_2(model, tmp_path):
+    """In a new interpreter: a refused export's exit code and its one stderr line, no traceback
+    (the export itself and its exit 0 in process: the test above; a new interpreter adds ~3 s)."""
     path, _ = model
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    ok = subprocess.run([sys.executable, "-m", "e2eplan", "export", "--model", str(path), "--out", str(tmp_path / "m.onnx")],
-                        capture_output=True, text=True, env=env)
-    assert ok.returncode == 0, ok.stderr
     bad = subprocess.run([sys.executable, "-m", "e2eplan", "export", "--model", str(path), "--out", str(path)],
                          capture_output=True, text=True, env=env)
     assert bad.returncode == 2
