@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from e2eplan.traj._jit import jitable
+from e2eplan.traj._jit import inline_jitable, jitable
 
 from e2eplan.traj import banded
 from e2eplan.traj.poly import FALLING, NCOEF
@@ -123,10 +123,7 @@ def energy_partials(c: np.ndarray, T: np.ndarray, grad_c: np.ndarray,
     return e
 
 
-# Not inlined (as _sweep below): numba's IR inliner printed NumbaIRAssumptionWarning for both on a
-# first compile and made the solver's compilation ~2.5 s longer; the call costs ~2 % of a solve
-# (median 1.25 -> 1.28 ms a problem, interleaved runs of plan_in_cubes_batch, near the noise).
-@jitable
+@inline_jitable
 def _row_term(c: np.ndarray, grad_c: np.ndarray, t: float, i: int, k: int, ri: int,
               row: np.ndarray) -> float:
     """νᵀ (∂A/∂T_i) c of one row ri of A that holds β_k(T_i) of piece i: Σ_d ν[ri, d] ·
@@ -293,7 +290,7 @@ def factor_sparse(ab: np.ndarray, count: np.ndarray, index: np.ndarray) -> None:
                 ab[i, p + j - i] -= lik * ab[k, p + j - k]
 
 
-@jitable  # not inlined: see _row_term
+@inline_jitable
 def _sweep(ab: np.ndarray, count: np.ndarray, index: np.ndarray, rhs: np.ndarray, kind: int,
            forward: bool, divide: bool, transposed: bool) -> None:
     """One substitution sweep with a :func:`factor_sparse` factor, in place on rhs (6N, 3):
