@@ -35,6 +35,11 @@ def thread_count() -> int:
     ``numba.set_num_threads`` set in this thread, else ``NUMBA_NUM_THREADS``), ≥ 1."""
     import numba
 
+    if numba.config.THREADING_LAYER_PRIORITY == ["tbb", "omp", "workqueue"]:  # numba's default order
+        # get_num_threads starts numba's threading layer, TBB first; where another library has
+        # loaded an older libtbb (open3d does) numba then warns, once a process, "The TBB threading
+        # layer requires TBB version 2021 update 6". Only the count is read here: OpenMP first
+        numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
     return max(1, int(numba.get_num_threads()))
 
 

@@ -70,3 +70,15 @@ def test_the_thread_count_is_numbas_runtime_setting():
     finally:
         numba.set_num_threads(before)
     assert rows.thread_count() == before >= 1
+
+
+def test_reading_the_thread_count_after_open3d_prints_nothing():
+    """open3d loads an older libtbb; numba's threading layer, started by the thread count, would
+    warn about it on stderr in every stage process (rows.thread_count puts OpenMP first)."""
+    import subprocess
+    import sys
+
+    code = "import open3d\nfrom e2eplan.opt import rows\nassert rows.thread_count() >= 1\n"
+    proc = subprocess.run([sys.executable, "-W", "error::numba.core.errors.NumbaWarning", "-c", code],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and "TBB" not in proc.stderr, proc.stderr
