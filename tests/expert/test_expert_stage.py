@@ -87,6 +87,7 @@ def test_summary_counts_and_episode_structure(experts_1, worlds_file, fast_param
             assert np.allclose(p, table.start_state[b, 0])
 
 
+@pytest.mark.slow  # a worker-count replay (two spawned workers)
 def test_worker_count_does_not_change_the_content(experts_1, tmp_path, fast_params, worlds_file):
     out2 = tmp_path / "experts2.h5"
     stage.main(fast_params, worlds_file, out2, workers=2, quiet=True)

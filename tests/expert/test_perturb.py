@@ -113,6 +113,7 @@ def test_perturbed_rows_only_on_train_worlds_with_their_yaw_and_counts(perturbed
             assert np.allclose(poly.evaluate(table.coeffs[m], table.durations[m], np.array(0.0), k), table.start_state[m, k], atol=1e-6)
 
 
+@pytest.mark.slow  # a worker-count replay (two spawned workers)
 def test_perturbed_rows_do_not_depend_on_the_worker_count(perturbed_experts, worlds_file, tmp_path):
     params, path = perturbed_experts
     out = tmp_path / "experts-2.h5"

@@ -129,6 +129,7 @@ def test_camera_pose_is_the_flatness_attitude(pipeline, dataset):
     np.testing.assert_allclose(ds.depth_m(5), expected * 0.001, atol=1e-6)
 
 
+@pytest.mark.slow  # a worker-count replay (two spawned workers)
 def test_same_bytes_for_one_and_two_workers(pipeline, dataset):
     two = run(pipeline, pipeline["dir"] / "dataset-2w.h5", "render_dataset.shard_images=4", workers=2)
     with h5py.File(dataset) as a, h5py.File(two) as b:
