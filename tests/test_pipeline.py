@@ -34,6 +34,16 @@ def inspect(path, cwd):
     return json.loads(out.getvalue())
 
 
+TO_TRAIN_JOINT = ("gen_worlds", "record_experts", "build_primitives", "render_dataset", "train_imitation_0", "train_joint_0",
+                  "aggregate_1", "train_imitation", "train_joint")
+"""The stages `dvc repro train_joint` runs from nothing, in order."""
+
+
+def ran_stages(out: str) -> set[str]:
+    """The stages of TO_TRAIN_JOINT that a `dvc repro` output says it ran."""
+    return {stage for stage in TO_TRAIN_JOINT if f"Running stage '{stage}'" in out}
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("dvc") is None, reason="dvc not installed")
 def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
@@ -51,9 +61,7 @@ def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
     dvc("init", "--no-scm", "-q")
     # every stage up to training here; the bench stage runs once at the end with a smaller bench
     out = dvc("repro", "train_joint")
-    for stage in ("gen_worlds", "record_experts", "build_primitives", "render_dataset", "train_imitation_0", "train_joint_0",
-                  "aggregate_1", "train_imitation", "train_joint"):
-        assert f"Running stage '{stage}'" in out
+    assert ran_stages(out) == set(TO_TRAIN_JOINT)
     # the artifacts dvc wrote (by the CLI commands of dvc.yaml): valid, with provenance chains
     infos = {name: inspect(tmp_path / f"{name}.h5", tmp_path) for name in ("worlds", "experts", "primitives", "dataset", "dataset-agg-1")}
     for name, info in infos.items():
@@ -99,9 +107,7 @@ def test_dvc_repro_runs_and_reruns_only_what_changed(tmp_path):
     assert changed != params
     (tmp_path / "params.yaml").write_text(changed)
     out = dvc("repro", "train_joint")
-    ran = {stage for stage in ("gen_worlds", "record_experts", "build_primitives", "render_dataset", "train_imitation_0",
-                               "train_joint_0", "aggregate_1", "train_imitation", "train_joint") if f"Running stage '{stage}'" in out}
-    assert ran == {"aggregate_1", "train_imitation", "train_joint"}, out
+    assert ran_stages(out) == {"aggregate_1", "train_imitation", "train_joint"}, out
     assert inspect(tmp_path / "dataset-agg-1.h5", tmp_path)["config"]["aggregate"]["seed"] == 1
     # the bench stage, shortened (one 4 s episode per planner, no speed sweep): only it runs, and
     # `dvc metrics show` prints its metrics

@@ -462,8 +462,8 @@ def finish_batch(x, n_pieces, head, tail, centers, half, prm, damping, H, L, cos
                  grad, viol, step_ok):
     """What the layer reports and keeps at its solutions x (B, n), one thread (a few µs a
     problem): cost, energy (B,) = J and ∫‖jerk‖² at x (inf where the input is not finite);
-    grad (B, n) = ∇ₓJ at x (NaN where the input is not finite); viol (B,) the dense check of the trajectory (:func:`dense_violation`, inf where its
-    coefficients are not finite); L (B, n, n) the lower Cholesky factor of H + μI with
+    grad (B, n) = ∇ₓJ at x (NaN where the input is not finite); viol (B,) the dense check of
+    the trajectory (:func:`dense_violation`, inf where its coefficients are not finite); L (B, n, n) the lower Cholesky factor of H + μI with
     μ = damping·max(1, max|diag H|) (:func:`~e2eplan.opt.newton.shifted_cholesky`); step_ok
     (B,) bool: that first shift was positive definite and the Newton step (H + μI)⁻¹∇J(x) is
     finite — the rule of :func:`e2eplan.opt.implicit.implicit_output`."""

@@ -15,6 +15,7 @@ thread count is numba's: ``numba.set_num_threads(n)`` (the benchmarks' one-core 
 
 from __future__ import annotations
 
+import functools
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -24,23 +25,30 @@ SERIAL_BATCH_MAX = 7
 saves there, a lot more on a loaded machine (B = 3, two threads on a busy two-core machine:
 370 solves/s parallel against 2,000 serial)."""
 
-_pool: ThreadPoolExecutor | None = None
-_pool_pid = -1
-_pool_threads = 0
-_pool_lock = threading.Lock()
+_pools: dict[int, ThreadPoolExecutor] = {}
+"""This process's pools by thread count (numba's count is per thread; a pool is never shut down
+under a thread that still submits to it)."""
+_pools_pid = -1
+_pools_lock = threading.Lock()
+
+
+@functools.cache
+def _numba():
+    """numba, its threading layer ordered OpenMP first (once a process). ``get_num_threads``
+    starts that layer, by numba's default order TBB first; where another library has loaded an
+    older libtbb (open3d does) numba then warns "The TBB threading layer requires TBB version
+    2021 update 6". Only the count is read here. A user's own order is left alone."""
+    import numba
+
+    if numba.config.THREADING_LAYER_PRIORITY == ["tbb", "omp", "workqueue"]:  # numba's default
+        numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
+    return numba
 
 
 def thread_count() -> int:
     """How many threads a large batch uses: numba's (``numba.get_num_threads()``: what
     ``numba.set_num_threads`` set in this thread, else ``NUMBA_NUM_THREADS``), ≥ 1."""
-    import numba
-
-    if numba.config.THREADING_LAYER_PRIORITY == ["tbb", "omp", "workqueue"]:  # numba's default order
-        # get_num_threads starts numba's threading layer, TBB first; where another library has
-        # loaded an older libtbb (open3d does) numba then warns, once a process, "The TBB threading
-        # layer requires TBB version 2021 update 6". Only the count is read here: OpenMP first
-        numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
-    return max(1, int(numba.get_num_threads()))
+    return max(1, int(_numba().get_num_threads()))
 
 
 def row_ranges(rows: int, parts: int) -> list[tuple[int, int]]:
@@ -58,13 +66,16 @@ def row_ranges(rows: int, parts: int) -> list[tuple[int, int]]:
 
 
 def _executor(threads: int) -> ThreadPoolExecutor:
-    """The process's pool of ``threads`` threads (made again after a fork or a new count)."""
-    global _pool, _pool_pid, _pool_threads
-    with _pool_lock:
-        if _pool is None or _pool_pid != os.getpid() or _pool_threads != threads:
-            _pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="e2eplan-rows")
-            _pool_pid, _pool_threads = os.getpid(), threads
-        return _pool
+    """The process's pool of ``threads`` threads (after a fork, new pools: the parent's threads
+    are not in the child)."""
+    global _pools_pid
+    with _pools_lock:
+        if _pools_pid != os.getpid():
+            _pools.clear()
+            _pools_pid = os.getpid()
+        if threads not in _pools:
+            _pools[threads] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="e2eplan-rows")
+        return _pools[threads]
 
 
 def run_rows(kernel, rows: int, *args) -> None:
